@@ -1,0 +1,3 @@
+"""coopmanip: modelling, simulation and robust control of cooperative manipulators."""
+
+__version__ = "0.1.0"
