@@ -1,0 +1,123 @@
+"""Digital cooperative controller: position law + squeeze-force integral law (paper §2.3).
+
+The controller reads only sensors (joint encoders, end-effector wrench sensors)
+and uses only the nominal model. ``τ = τ_P + τ_S`` (§2.2): ``τ_P`` from the
+position law through the full inverse dynamics (eq. 6 / 11), ``τ_S`` from the
+squeeze integral law (eq. 13 / 15–16). The integral of the squeeze error is state
+that the simulator carries (``ControllerState``), not a hidden attribute.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from coopmanip.forces import (
+    SqueezePartition,
+    object_wrenches,
+    position_torques,
+    split_wrench,
+    squeeze_coordinates,
+    squeeze_partition,
+    squeeze_torques,
+)
+from coopmanip.model.system import CooperativeSystem, SystemError_, chain_terms, object_state, reduced_dynamics
+from coopmanip.task import QuinticTask
+
+__all__ = ["Measurement", "SqueezeLaw", "CooperativeController", "ControlOutput", "PositionLaw"]
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """What the sensors give at a control instant: encoders and wrench sensors."""
+
+    t: float
+    q: np.ndarray
+    dq: np.ndarray
+    h: np.ndarray  # (m, 3) measured end-effector wrenches
+
+
+class PositionLaw(Protocol):
+    def acceleration(self, e, de, ddx_d, dyn, dx_o) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class SqueezeLaw:
+    """Integral squeeze-force law, eq. (13) / (15): ``λ_c = λ^d + K_i ∫ (λ^d − λ) dt``.
+
+    ``desired`` has n(m−1) values (fully actuated, ``λ_S``) or n_e values
+    (underactuated, ``λ_Sc``); ``gain`` is the diagonal of ``K_i`` (paper: 0.9).
+    """
+
+    gain: np.ndarray
+    desired: np.ndarray
+    partition: SqueezePartition | None = None  # set for underactuated systems
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    tau: np.ndarray  # commanded joint torques (zero at passive joints)
+    integral: np.ndarray  # next squeeze-integral state
+    x_o: np.ndarray  # object state estimated from the encoders
+    dx_o: np.ndarray
+    lam: np.ndarray  # measured controlled squeeze components
+
+
+@dataclass(frozen=True)
+class CooperativeController:
+    """Position law + optional squeeze law, sampled every ``dt`` with zero-order hold."""
+
+    system: CooperativeSystem  # nominal model
+    task: QuinticTask
+    law: PositionLaw
+    squeeze: SqueezeLaw | None
+    dt: float
+    name: str = "controller"
+    _controlled: tuple[int, ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        sys_ = self.system
+        if self.squeeze is None:
+            controlled = ()
+        elif sys_.n_passive == 0:
+            controlled = tuple(range(sys_.n_squeeze))
+        else:
+            if sys_.n_e == 0:
+                raise SystemError_(
+                    f"controller.squeeze: no controllable squeeze component (n_e = 0: n_a = {sys_.n_active} "
+                    f"is not > n = {sys_.n}); set squeeze control off"
+                )
+            part = self.squeeze.partition or squeeze_partition(sys_)
+            object.__setattr__(self, "squeeze", SqueezeLaw(self.squeeze.gain, self.squeeze.desired, part))
+            controlled = part.controlled
+        if self.squeeze is not None:
+            k = len(controlled)
+            for name in ("gain", "desired"):
+                v = np.broadcast_to(np.asarray(getattr(self.squeeze, name), float), (k,)).copy()
+                object.__setattr__(self.squeeze, name, v)
+        object.__setattr__(self, "_controlled", controlled)
+
+    def initial_integral(self) -> np.ndarray:
+        return np.zeros(len(self._controlled))
+
+    def step(self, meas: Measurement, integral: np.ndarray) -> ControlOutput:
+        """One control instant: sensors in, torques out."""
+        sys_ = self.system
+        x_o, dx_o = object_state(sys_, meas.q, meas.dq)
+        terms = chain_terms(sys_, x_o, dx_o, q=None if meas.q is None else meas.q)  # IK nearest the encoders
+        x_d, dx_d, ddx_d = self.task.reference(meas.t)
+        e, de = x_o - x_d, dx_o - dx_d
+        dyn = reduced_dynamics(terms)
+        ddx_c = self.law.acceleration(e, de, ddx_d, dyn, dx_o)
+        tau = position_torques(sys_, terms, ddx_c)
+        lam = np.zeros(0)
+        if self.squeeze is not None:
+            h_oS, _ = split_wrench(sys_, object_wrenches(terms, meas.h))
+            lam = squeeze_coordinates(sys_, h_oS)[list(self._controlled)]
+            lam_c = self.squeeze.desired + self.squeeze.gain * integral
+            tau_S, _ = squeeze_torques(sys_, terms, lam_c, self.squeeze.partition)
+            tau = tau + tau_S
+            integral = integral + self.dt * (self.squeeze.desired - lam)
+        return ControlOutput(tau, integral, x_o, dx_o, lam)

@@ -1,0 +1,160 @@
+"""Orthogonal split of end-effector wrenches into motion and squeeze parts (paper §2).
+
+``h_o = J_oqᵀ h`` is the stack of end-effector wrenches moved to the object's COM;
+``Aᵀ = [I_n … I_n]`` sums them into the resultant ``Aᵀ h_o``. The squeeze subspace
+``X_S = null(Aᵀ)`` has dimension n(m − 1) and ``h_o = h_oS + h_oM`` with
+``h_oS ∈ X_S`` and ``h_oM ⊥ X_S``.
+
+Sign convention (SPEC §2). With ``J_i = −J_tip,i``, eqs. (6) and (11) hold as
+printed. Eq. (13) as printed, ``τ_S = Dᵀ h_oS`` with ``D = J_oq⁻¹ J``, would
+produce the opposite squeeze in a plant that obeys eq. (3); we therefore use
+``D = J_oq⁻¹ J_tip = −J_oq⁻¹ J``, with which a commanded squeeze ``Âᵀ λ_S``
+is exactly the squeeze the plant shows, sign included (tested).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from coopmanip.model.system import ChainTerms, CooperativeSystem, SystemError_
+
+__all__ = [
+    "resultant_matrix",
+    "squeeze_basis",
+    "object_wrenches",
+    "split_wrench",
+    "squeeze_coordinates",
+    "squeeze_matrix",
+    "SqueezePartition",
+    "squeeze_partition",
+    "position_torques",
+    "squeeze_torques",
+]
+
+
+def resultant_matrix(system: CooperativeSystem) -> np.ndarray:
+    """``A`` of §2.1, with ``Aᵀ = [I_n I_n … I_n]`` (n × nm)."""
+    return np.tile(np.eye(system.n), (system.m, 1))
+
+
+def squeeze_basis(system: CooperativeSystem) -> np.ndarray:
+    """``Âᵀ`` (nm × n(m−1)): a basis of the squeeze subspace ``null(Aᵀ)`` (§2.3).
+
+    Column block j is ``e_j − e_{j+1}`` (arm j against arm j + 1); for m = 2 this is
+    ``[I; −I]`` and ``λ_S = ½ (h_o1 − h_o2)``.
+    """
+    n, m = system.n, system.m
+    At = np.zeros((n * m, n * (m - 1)))
+    for j in range(m - 1):
+        At[j * n : (j + 1) * n, j * n : (j + 1) * n] = np.eye(n)
+        At[(j + 1) * n : (j + 2) * n, j * n : (j + 1) * n] = -np.eye(n)
+    return At
+
+
+def object_wrenches(terms: ChainTerms, h) -> np.ndarray:
+    """``h_o = J_oqᵀ h``: each end-effector wrench moved to the object's COM."""
+    return terms.J_oq.T @ np.ravel(h)
+
+
+def split_wrench(system: CooperativeSystem, h_o) -> tuple[np.ndarray, np.ndarray]:
+    """Orthogonal decomposition ``h_o = h_oS + h_oM`` (§2.1); returns ``(h_oS, h_oM)``."""
+    A = resultant_matrix(system)
+    h_oM = A @ np.linalg.solve(A.T @ A, A.T @ h_o)
+    return h_o - h_oM, h_oM
+
+
+def squeeze_coordinates(system: CooperativeSystem, h_oS) -> np.ndarray:
+    """``λ_S`` with ``h_oS = Âᵀ λ_S`` (least squares, exact for ``h_oS ∈ X_S``)."""
+    At = squeeze_basis(system)
+    return np.linalg.solve(At.T @ At, At.T @ h_oS)
+
+
+def squeeze_matrix(terms: ChainTerms) -> np.ndarray:
+    """``D(x_o) = J_oq⁻¹ J_tip`` (eq. 13, with the sign fixed as in the module docstring)."""
+    return np.linalg.solve(terms.J_oq, -terms.J)
+
+
+@dataclass(frozen=True)
+class SqueezePartition:
+    """Which components of ``λ_S`` are controlled (``λ_Sc``, n_e of them) and which follow (``λ_Sn``)."""
+
+    controlled: tuple[int, ...]
+    uncontrolled: tuple[int, ...]
+
+
+def squeeze_partition(system: CooperativeSystem, uncontrolled=None) -> SqueezePartition:
+    """Default: the uncontrolled components are moments first (§6.2: "the component ...
+    referring to the momentum applied to the object will not be controlled"), one per
+    passive joint. Refuses a system with no controllable squeeze (n_e = 0)."""
+    n_s, n_p = system.n_squeeze, system.n_passive
+    if uncontrolled is None:
+        moments = [j for j in range(n_s) if j % system.n == 2]
+        forces = [j for j in range(n_s) if j % system.n != 2]
+        uncontrolled = (moments + forces)[:n_p]
+    uncontrolled = tuple(sorted(int(j) for j in uncontrolled))
+    if len(uncontrolled) != n_p or len(set(uncontrolled)) != n_p or any(not 0 <= j < n_s for j in uncontrolled):
+        raise SystemError_(
+            f"squeeze.uncontrolled: need {n_p} distinct indices in [0, {n_s}) (one per passive joint), got {uncontrolled}"
+        )
+    controlled = tuple(j for j in range(n_s) if j not in uncontrolled)
+    return SqueezePartition(controlled, uncontrolled)
+
+
+def position_torques(system: CooperativeSystem, terms: ChainTerms, ddx_c) -> np.ndarray:
+    """Joint torques that give the object acceleration ``ẍ_c`` with zero passive torque.
+
+    ``τ_v = M θ̈_c + C θ̇ + g`` with ``θ̈_c = B ẍ_c + Ḃ ẋ_o`` (full inverse dynamics,
+    SPEC §2). Fully actuated, eq. (6): ``h_oM = (Aᵀ)⁺ τ_v1`` and
+    ``τ = τ_v2 − Jᵀ J_oq⁻ᵀ h_oM``. Underactuated, eq. (11):
+    ``h_oM = [Aᵀ; J_pᵀ J_oq⁻ᵀ]⁺ [τ_v1; τ_v3]`` and ``τ_P = P_APᵀ [τ_a; 0]``.
+    Returns the stacked joint torques (zero at passive joints, exactly).
+    """
+    n = system.n
+    theta_dot = np.concatenate([terms.dx_o, terms.dq])
+    theta_ddot = terms.B @ ddx_c + terms.Bdot @ terms.dx_o
+    tau_v = terms.M @ theta_ddot + terms.C @ theta_dot + terms.g
+    tau_v1, tau_q = tau_v[:n], tau_v[n:]
+    A = resultant_matrix(system)
+    JT_Joq_invT = np.linalg.solve(terms.J_oq, terms.J).T  # Jᵀ J_oq⁻ᵀ  (n_q × nm)
+    passive = system.passive
+    if not passive.any():
+        h_oM = A @ np.linalg.solve(A.T @ A, tau_v1)
+    else:
+        lhs = np.vstack([A.T, JT_Joq_invT[passive]])
+        rhs = np.concatenate([tau_v1, tau_q[passive]])
+        h_oM = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
+    tau = tau_q - JT_Joq_invT @ h_oM
+    tau[passive] = 0.0
+    return tau
+
+
+def squeeze_torques(system: CooperativeSystem, terms: ChainTerms, lam_c, partition: SqueezePartition | None = None):
+    """Joint torques that add the squeeze ``h_oS = Âᵀ λ_S`` and no motion (eqs. 13–16).
+
+    Fully actuated: ``λ_S = lam_c`` (n(m−1) values), ``τ_S = Dᵀ Âᵀ λ_S``. Underactuated:
+    ``lam_c`` is ``λ_Sc`` (n_e values); ``λ_Sn`` follows from ``D_pᵀ Âᵀ λ_S = 0`` (eq. 14)
+    and ``τ_Sa = D_aᵀ Âᵀ λ_S`` (eq. 16). Returns ``(τ_S, λ_S)``.
+    """
+    At = squeeze_basis(system)
+    DT_At = squeeze_matrix(terms).T @ At  # (n_q × n(m−1))
+    passive = system.passive
+    lam_c = np.asarray(lam_c, dtype=float)
+    if not passive.any():
+        lam_S = lam_c
+    else:
+        if system.n_e == 0:
+            raise SystemError_(
+                f"squeeze control: no controllable squeeze component (n_e = 0 with n_a = {system.n_active}, "
+                f"n = {system.n}); switch squeeze control off"
+            )
+        part = partition or squeeze_partition(system)
+        c, u = list(part.controlled), list(part.uncontrolled)
+        Dp = DT_At[passive]
+        lam_S = np.zeros(system.n_squeeze)
+        lam_S[c] = lam_c
+        lam_S[u] = np.linalg.solve(Dp[:, u], -Dp[:, c] @ lam_c)
+    tau = DT_At @ lam_S
+    tau[passive] = 0.0
+    return tau, lam_S
