@@ -30,11 +30,47 @@ from coopmanip.model.system import (
     object_jacobian_dot_xdot,
 )
 
-__all__ = ["SimulationError", "PlantState", "Accelerations", "constrained_dynamics", "Plant"]
+__all__ = ["SimulationError", "PlantState", "Accelerations", "constrained_dynamics", "Plant", "WindowedSineDisturbance"]
 
 
 class SimulationError(RuntimeError):
     """The simulation cannot go on: a non-finite or diverging state, or a pose out of reach."""
+
+
+@dataclass(frozen=True)
+class WindowedSineDisturbance:
+    """Joint disturbance ``τ_d,j(t) = a_j exp(−(t − t_c)²/w) sin(ω_j t + φ_j)`` (the form of paper §6).
+
+    One entry per joint (arm 1's first); passive joints receive theirs too.
+    """
+
+    amplitude: tuple[float, ...]
+    frequency: tuple[float, ...]  # rad/s
+    phase: tuple[float, ...] = ()
+    center: float = 2.5
+    width: float = 8.0
+
+    def __post_init__(self) -> None:
+        n = len(self.amplitude)
+        object.__setattr__(self, "amplitude", tuple(float(a) for a in self.amplitude))
+        object.__setattr__(self, "frequency", tuple(float(a) for a in self.frequency))
+        object.__setattr__(self, "phase", tuple(float(a) for a in self.phase) if self.phase else (0.0,) * n)
+        if len(self.frequency) != n or len(self.phase) != n:
+            raise ValueError("disturbance: amplitude, frequency and phase need one value per joint")
+        if not self.width > 0:
+            raise ValueError(f"disturbance.width: must be > 0, got {self.width}")
+
+    def __call__(self, t: float) -> np.ndarray:
+        env = np.exp(-((t - self.center) ** 2) / self.width)
+        return np.asarray(self.amplitude) * env * np.sin(np.asarray(self.frequency) * t + np.asarray(self.phase))
+
+    def vector(self) -> np.ndarray:
+        """Packed form for the compiled plant: amplitudes, frequencies, phases, t_c, w."""
+        return np.array([*self.amplitude, *self.frequency, *self.phase, self.center, self.width])
+
+    def scaled(self, factor: float) -> "WindowedSineDisturbance":
+        return WindowedSineDisturbance(tuple(factor * a for a in self.amplitude), self.frequency, self.phase,
+                                       self.center, self.width)
 
 
 @dataclass(frozen=True)
@@ -93,11 +129,12 @@ class Plant:
     """The true system and how it is integrated.
 
     ``disturbance(t) -> τ_d`` (n_q) is added to the joint torques, passive joints
-    included. ``substeps`` RK4 steps are taken per control period.
+    included (a :class:`WindowedSineDisturbance` for the compiled engine). ``substeps``
+    RK4 steps are taken per control period.
     """
 
     system: CooperativeSystem
-    disturbance: Callable[[float], np.ndarray] | None = None
+    disturbance: WindowedSineDisturbance | Callable[[float], np.ndarray] | None = None
     substeps: int = 1
     max_speed: float = 50.0  # rad/s or m/s; beyond this the run has diverged
 

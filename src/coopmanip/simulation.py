@@ -30,14 +30,6 @@ class SensorNoise:
     dq: float = 0.0  # rad/s, joint-velocity estimate
     h: float = 0.0  # N or N m, wrench sensors
 
-    def read(self, rng: np.random.Generator, q, dq, h) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        if self.q == self.dq == self.h == 0.0:
-            return q, dq, h
-        return (
-            q + self.q * rng.standard_normal(q.shape),
-            dq + self.dq * rng.standard_normal(dq.shape),
-            h + self.h * rng.standard_normal(h.shape),
-        )
 
 
 @dataclass(frozen=True)
@@ -61,6 +53,9 @@ class Trajectory:
         return dict(self.__dict__)
 
 
+ENGINES = ("compiled", "reference")
+
+
 def simulate(
     plant: Plant,
     controller: CooperativeController,
@@ -69,16 +64,77 @@ def simulate(
     sensors: SensorNoise = SensorNoise(),
     seed: int = 0,
     progress: Callable[[float], None] | None = None,
+    engine: str = "compiled",
 ) -> Trajectory:
     """Run the closed loop from the task's start at rest for ``duration`` seconds.
 
-    Raises :class:`SimulationError` (naming the time) if the run diverges.
+    ``engine="compiled"`` (default) runs plant and controller in compiled code
+    (:mod:`coopmanip.kernels`); ``"reference"`` runs the numpy modules step by step
+    (slow, the readable oracle). Both give the same trajectory to round-off for the
+    same seed. Raises :class:`SimulationError` (naming the time) if the run diverges.
     """
     dt = controller.dt
     steps = int(round(duration / dt))
     if steps < 1:
         raise ValueError(f"duration {duration} s is shorter than one control period {dt} s")
-    rng = np.random.default_rng(seed)
+    if engine == "compiled":
+        return _simulate_compiled(plant, controller, steps, sensors, seed, progress)
+    if engine != "reference":
+        raise ValueError(f"engine: {engine!r} is not one of {ENGINES}")
+    return _simulate_reference(plant, controller, steps, sensors, seed, progress)
+
+
+def sensor_noise_arrays(sensors: SensorNoise, seed: int, steps: int, n_q: int):
+    """The seeded noise sequences both engines add to the sensors (q, dq, h), each (steps+1, n_q)."""
+    from coopmanip.kernels.loop import sensor_noise
+
+    return sensor_noise(int(seed), int(steps), int(n_q), np.array([sensors.q, sensors.dq, sensors.h], float))
+
+
+STATUS_TEXT = {1: "a grasp left the workspace (or an arm became singular)", 2: "the state became non-finite",
+               3: "a joint speed exceeded the divergence limit"}
+
+
+def _simulate_compiled(plant, controller, steps, sensors, seed, progress) -> Trajectory:
+    from coopmanip.kernels.loop import N_INDEX, run_one
+    from coopmanip.kernels.pack import pack_controller, pack_system
+
+    system, dt = plant.system, controller.dt
+    n_q, m, N = system.n_q, system.m, steps + 1
+    ci, cf, Xb = pack_controller(controller)
+    dist = plant.disturbance
+    if dist is None:
+        dist_vec = np.zeros(3 * n_q + 2)
+        dist_vec[-1] = 1.0
+    elif hasattr(dist, "vector"):
+        dist_vec = dist.vector()
+    else:
+        raise ValueError("plant.disturbance: the compiled engine needs a WindowedSineDisturbance; "
+                         "use engine='reference' for an arbitrary callable")
+    x0 = np.asarray(controller.task.reference(0.0)[0], float)
+    q0 = plant.initial_state(x0).q
+    nz_q, nz_dq, nz_h = sensor_noise_arrays(sensors, seed, steps, n_q)
+    rec = dict(x_o=np.zeros((N, 3)), dx_o=np.zeros((N, 3)), q=np.zeros((N, n_q)), dq=np.zeros((N, n_q)),
+               tau=np.zeros((N, n_q)), tau_d=np.zeros((N, n_q)), h=np.zeros((N, n_q)), h_oS=np.zeros((N, n_q)))
+    lam = np.zeros((N, max(int(ci[3]), 1)))
+    index = np.zeros(N_INDEX)
+    ones = np.ones(3)
+    status, k = run_one(pack_system(system), pack_system(controller.system), m, ci, cf, Xb, dist_vec, x0, q0, dt,
+                        steps, plant.substeps, steps, plant.max_speed, ones, ones, nz_q, nz_dq, nz_h, True,
+                        rec["x_o"], rec["dx_o"], rec["q"], rec["dq"], rec["tau"], rec["tau_d"], rec["h"],
+                        rec["h_oS"], lam, index)
+    if status != 0:
+        raise SimulationError(f"t = {k * dt:.4f} s: {STATUS_TEXT.get(int(status), 'unknown failure')}; the run diverged")
+    if progress is not None:
+        progress(steps * dt)
+    t = np.arange(N) * dt
+    x_d, dx_d, _ = controller.task.reference(t)
+    rec["h"] = rec["h"].reshape(N, m, 3)
+    return Trajectory(t=t, x_o_des=x_d, dx_o_des=dx_d, lam=lam[:, : int(ci[3])], **rec)
+
+
+def _simulate_reference(plant, controller, steps, sensors, seed, progress) -> Trajectory:
+    dt = controller.dt
     system = plant.system
     x0 = controller.task.reference(0.0)[0]
     state = plant.initial_state(x0)
@@ -89,10 +145,11 @@ def simulate(
     rec.update(q=np.zeros((N, n_q)), dq=np.zeros((N, n_q)), tau=np.zeros((N, n_q)), tau_d=np.zeros((N, n_q)))
     rec.update(h=np.zeros((N, m, 3)), h_oS=np.zeros((N, 3 * m)), lam=np.zeros((N, len(integral))))
     tau_held = np.zeros(n_q)
+    nz_q, nz_dq, nz_h = sensor_noise_arrays(sensors, seed, steps, n_q)
     for k in range(N):
         t = k * dt
         h_prev = plant.outputs(state, tau_held).h
-        q_m, dq_m, h_m = sensors.read(rng, state.q, state.dq, h_prev)
+        q_m, dq_m, h_m = state.q + nz_q[k], state.dq + nz_dq[k], h_prev + nz_h[k].reshape(m, 3)
         out = controller.step(Measurement(t, q_m, dq_m, h_m), integral)
         integral = out.integral
         tau_held = out.tau

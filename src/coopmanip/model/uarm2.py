@@ -14,6 +14,7 @@ import numpy as np
 
 from coopmanip.model.arm import Arm
 from coopmanip.model.system import CooperativeSystem, RigidObject
+from coopmanip.plant import WindowedSineDisturbance
 from coopmanip.task import QuinticTask
 
 __all__ = ["UARM2_LINKS", "uarm2_arm", "uarm2_system", "paper_task", "paper_disturbance", "BASE_DISTANCE"]
@@ -52,8 +53,10 @@ def paper_task() -> QuinticTask:
     return QuinticTask((0.20, 0.35, 0.0), (0.25, 0.40, 0.0), 5.0)
 
 
-def paper_disturbance(t: float, scale: float = 1.0) -> np.ndarray:
-    """τ_d1 (arm 1) and τ_d2 (arm 2) of paper §6, stacked (N m)."""
-    e = np.exp(-((t - 2.5) ** 2) / 8.0)
-    s4, s5, s6 = np.sin(4 * np.pi * t), np.sin(5 * np.pi * t), np.sin(6 * np.pi * t)
-    return scale * e * np.array([0.01 * s4, -0.01 * s5, -0.01 * s6, 0.02 * s4, 0.02 * s5, 0.01 * s6])
+def paper_disturbance(scale: float = 1.0) -> WindowedSineDisturbance:
+    """τ_d1 (arm 1) and τ_d2 (arm 2) of paper §6, stacked (N m):
+    ``a_j exp(−(t − 2.5)²/8) sin(ω_j t)`` with a = [0.01, −0.01, −0.01, 0.02, 0.02, 0.01] N m,
+    ω = [4π, 5π, 6π, 4π, 5π, 6π] rad/s."""
+    w = (4 * np.pi, 5 * np.pi, 6 * np.pi)
+    amplitude = (0.01, -0.01, -0.01, 0.02, 0.02, 0.01)
+    return WindowedSineDisturbance(tuple(scale * a for a in amplitude), w + w, center=2.5, width=8.0)

@@ -1,0 +1,1 @@
+"""Compiled (numba) versions of the closed-chain model, plant and controllers."""

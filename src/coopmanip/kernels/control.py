@@ -1,0 +1,260 @@
+"""Compiled controller step: sensors in, torques out (same laws as :mod:`coopmanip.controllers`).
+
+Controller constants are packed by :func:`coopmanip.kernels.pack.pack_controller` into
+``(ci, cf, Xb)``: integers (law, basis, squeeze flags, index lists), floats (gains,
+task, squeeze gain and set-point) and the LPV basis matrices ``X_j``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from coopmanip.kernels.chain import ARM_STRIDE, O_GRASP, chain_state, grasp_lever, inv3, solve_inplace, tip_jacobian3, tip_pose3, wrap
+
+LAW_COMPUTED_TORQUE, LAW_GAME, LAW_LPV = 0, 1, 2
+BASIS_PAPER, BASIS_CONSTANT, BASIS_AFFINE = 0, 1, 2
+
+# integer layout: [law, basis, squeeze_on, n_ctrl, n_unc, n_passive, ctrl idx..., unc idx..., passive joint idx...]
+CI_LAW, CI_BASIS, CI_SQ, CI_NC, CI_NU, CI_NP, CI_LISTS = 0, 1, 2, 3, 4, 5, 6
+# float layout
+CF_KP, CF_KD = 0, 3  # computed torque
+CF_T11INV, CF_T12, CF_RINV = 0, 9, 18  # game theory (row-major 3 × 3 each)
+CF_TASK = 27  # x_start (3), x_end (3), duration
+CF_DT = 34
+CF_SQ = 35  # squeeze gain (n_ctrl) then desired (n_ctrl)
+
+
+@njit(cache=True)
+def quintic(cf, t, xd, dxd, ddxd):
+    """Reference of :class:`coopmanip.task.QuinticTask`."""
+    T = cf[CF_TASK + 6]
+    tau = min(max(t / T, 0.0), 1.0)
+    s = tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau)
+    inside = 1.0 if t < T else 0.0
+    ds = 30.0 * tau * tau * (1.0 - tau) * (1.0 - tau) / T * inside
+    dds = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / (T * T) * inside
+    for k in range(3):
+        d = cf[CF_TASK + 3 + k] - cf[CF_TASK + k]
+        xd[k] = cf[CF_TASK + k] + s * d
+        dxd[k] = ds * d
+        ddxd[k] = dds * d
+
+
+@njit(cache=True)
+def object_from_encoders(P, q, dq, x, v):
+    """Object pose and velocity from arm 1's encoders (forward kinematics)."""
+    tip = np.empty(3)
+    tip_pose3(P, 0, q, 0, tip)
+    phi = wrap(tip[2] - P[O_GRASP + 2])
+    rx, ry = grasp_lever(P, 0, phi)
+    x[0], x[1], x[2] = tip[0] - rx, tip[1] - ry, phi
+    Jt = np.empty((3, 3))
+    tip_jacobian3(P, 0, q, 0, Jt)
+    vt = np.zeros(3)
+    for r in range(3):
+        for c in range(3):
+            vt[r] += Jt[r, c] * dq[c]
+    v[0], v[1], v[2] = vt[0] + ry * vt[2], vt[1] - rx * vt[2], vt[2]
+
+
+@njit(cache=True)
+def lpv_input(ci, Xb, e, de, u):
+    """``u = −B2ᵀ X⁻¹(ρ) x̃`` with ``X(ρ) = Σ_j f_j(ρ) X_j``, ``ρ = e`` (paper §6.1)."""
+    nb = Xb.shape[0]
+    f = np.empty(nb)
+    basis = ci[CI_BASIS]
+    f[0] = 1.0
+    if basis == BASIS_PAPER:
+        f[1], f[2], f[3] = e[0], e[1], np.cos(e[2])
+    elif basis == BASIS_AFFINE:
+        f[1], f[2], f[3] = e[0], e[1], e[2]
+    X = np.zeros((6, 6))
+    for j in range(nb):
+        for r in range(6):
+            for c in range(6):
+                X[r, c] += f[j] * Xb[j, r, c]
+    y = np.empty(6)
+    y[:3] = de
+    y[3:] = e
+    if not solve_inplace(X, y, 6):
+        return False
+    for k in range(3):
+        u[k] = -y[k]
+    return True
+
+
+@njit(cache=True)
+def control_step(Pn, m, ci, cf, Xb, t, q_meas, dq_meas, h_meas, integral, W, tau_out, x, v, lam_out):
+    """One control instant of :class:`coopmanip.controllers.cooperative.CooperativeController`.
+
+    Writes the torques, the estimated object state and the measured controlled squeeze;
+    updates ``integral`` in place. Returns False if the measured pose is out of reach.
+    """
+    nq = 3 * m
+    object_from_encoders(Pn, q_meas, dq_meas, x, v)
+    if not chain_state(Pn, m, x, v, q_meas, W):
+        return False
+    q, dq, Jt, Jtd, Mi, Ci, gi, Jti, lev = W[0], W[1], W[2], W[3], W[4], W[5], W[6], W[7], W[8]
+    g0 = ARM_STRIDE * m
+    mo, Io, gx, gy = Pn[g0 + 1], Pn[g0 + 2], Pn[g0 + 3], Pn[g0 + 4]
+    # B_q,i = J_tip⁻¹ J_oi ; Ḃ_q,i = J_tip⁻¹ (J̇_oi − J̇_tip B_q,i)      (eq. 1)
+    Bq = np.empty((m, 3, 3))
+    Bqd = np.empty((m, 3, 3))
+    Mbar = np.zeros((3, 3))
+    Cbar = np.zeros((3, 3))
+    gbar = np.empty(3)
+    Mbar[0, 0], Mbar[1, 1], Mbar[2, 2] = mo, mo, Io
+    gbar[0], gbar[1], gbar[2] = -mo * gx, -mo * gy, 0.0
+    Jo = np.empty((3, 3))
+    tmp = np.empty((3, 3))
+    for i in range(m):
+        rx, ry = lev[i, 0], lev[i, 1]
+        Jo[0, 0], Jo[0, 1], Jo[0, 2] = 1.0, 0.0, -ry
+        Jo[1, 0], Jo[1, 1], Jo[1, 2] = 0.0, 1.0, rx
+        Jo[2, 0], Jo[2, 1], Jo[2, 2] = 0.0, 0.0, 1.0
+        Bq[i] = Jti[i] @ Jo
+        tmp[:] = -(Jtd[i] @ Bq[i])
+        tmp[0, 2] += -rx * v[2]
+        tmp[1, 2] += -ry * v[2]
+        Bqd[i] = Jti[i] @ tmp
+        BtM = Bq[i].T @ Mi[i]
+        Mbar += BtM @ Bq[i]
+        Cbar += BtM @ Bqd[i] + Bq[i].T @ (Ci[i] @ Bq[i])
+        gbar += Bq[i].T @ gi[i]
+    # reference and errors (eq. 21)
+    xd, dxd, ddxd = np.empty(3), np.empty(3), np.empty(3)
+    quintic(cf, t, xd, dxd, ddxd)
+    e = x - xd
+    de = v - dxd
+    # position law → commanded object acceleration
+    law = ci[CI_LAW]
+    ddxc = np.empty(3)
+    if law == LAW_COMPUTED_TORQUE:
+        for k in range(3):
+            ddxc[k] = ddxd[k] - cf[CF_KD + k] * de[k] - cf[CF_KP + k] * e[k]
+    elif law == LAW_GAME:
+        T11i = cf[CF_T11INV : CF_T11INV + 9].reshape((3, 3))
+        T12 = cf[CF_T12 : CF_T12 + 9].reshape((3, 3))
+        Ri = cf[CF_RINV : CF_RINV + 9].reshape((3, 3))
+        Tde = np.empty((3, 3))
+        s = np.empty(3)
+        # s = T11 ė + T12 e, with T11 ė = solve(T11⁻¹, ė) avoided: keep T11 from its inverse
+        inv3(T11i, Tde)
+        s[:] = Tde @ de + T12 @ e
+        u = -(Ri @ s)
+        r = Cbar @ s - u
+        Mc = Mbar.copy()
+        solve_inplace(Mc, r, 3)  # r ← M̄⁻¹ (C̄ s − u)
+        ddxc[:] = ddxd - T11i @ (T12 @ de + r)  # eq. (25)
+    else:
+        u = np.empty(3)
+        if not lpv_input(ci, Xb, e, de, u):
+            return False
+        r = Cbar @ de
+        Mc = Mbar.copy()
+        solve_inplace(Mc, r, 3)
+        ddxc[:] = ddxd + u - r
+    # full inverse dynamics τ_v at θ̈_c = B ẍ_c + Ḃ ẋ_o (SPEC §2), and G_i = J_tipᵀ J_oi⁻ᵀ
+    tv1 = np.empty(3)
+    tv1[0], tv1[1], tv1[2] = mo * ddxc[0] - mo * gx, mo * ddxc[1] - mo * gy, Io * ddxc[2]
+    G = np.empty((m, 3, 3))
+    Joinv = np.empty((3, 3))
+    for i in range(m):
+        qdd = Bq[i] @ ddxc + Bqd[i] @ v
+        tau_out[3 * i : 3 * i + 3] = Mi[i] @ qdd + Ci[i] @ dq[3 * i : 3 * i + 3] + gi[i]
+        rx, ry = lev[i, 0], lev[i, 1]
+        Joinv[0, 0], Joinv[0, 1], Joinv[0, 2] = 1.0, 0.0, ry
+        Joinv[1, 0], Joinv[1, 1], Joinv[1, 2] = 0.0, 1.0, -rx
+        Joinv[2, 0], Joinv[2, 1], Joinv[2, 2] = 0.0, 0.0, 1.0
+        G[i] = Jt[i].T @ Joinv.T
+    # motion force h_oM: eq. (6) or, with passive joints, eq. (11)
+    n_ctrl, n_unc, n_pas = ci[CI_NC], ci[CI_NU], ci[CI_NP]
+    pas = ci[CI_LISTS + n_ctrl + n_unc : CI_LISTS + n_ctrl + n_unc + n_pas]
+    hoM = np.empty(nq)
+    if n_pas == 0:
+        for i in range(m):
+            hoM[3 * i : 3 * i + 3] = tv1 / m
+    else:
+        nr = 3 + n_pas
+        L = np.zeros((nr, nq))
+        rhs = np.empty(nr)
+        for i in range(m):
+            for k in range(3):
+                L[k, 3 * i + k] = 1.0
+        rhs[:3] = tv1
+        for p in range(n_pas):
+            j = pas[p]
+            i, k = j // 3, j % 3
+            for c in range(3):
+                L[3 + p, 3 * i + c] = -G[i, k, c]
+            rhs[3 + p] = tau_out[j]
+        LLt = L @ L.T
+        if not solve_inplace(LLt, rhs, nr):
+            return False
+        hoM[:] = L.T @ rhs  # minimum-norm solution (pseudo-inverse)
+    for i in range(m):
+        tau_out[3 * i : 3 * i + 3] += G[i] @ hoM[3 * i : 3 * i + 3]
+    # squeeze-force integral law (eqs. 13, 15, 16)
+    if ci[CI_SQ] == 1:
+        ns = 3 * (m - 1)
+        ctrl = ci[CI_LISTS : CI_LISTS + n_ctrl]
+        unc = ci[CI_LISTS + n_ctrl : CI_LISTS + n_ctrl + n_unc]
+        # measured λ_S from the wrench sensors: h_o,i = J_oiᵀ h_i, h_oS = h_o − mean, λ = (ÂÂᵀ)⁻¹Â h_oS
+        ho = np.empty(nq)
+        mean = np.zeros(3)
+        for i in range(m):
+            rx, ry = lev[i, 0], lev[i, 1]
+            h0, h1, h2 = h_meas[3 * i], h_meas[3 * i + 1], h_meas[3 * i + 2]
+            ho[3 * i], ho[3 * i + 1], ho[3 * i + 2] = h0, h1, -ry * h0 + rx * h1 + h2
+            for k in range(3):
+                mean[k] += ho[3 * i + k] / m
+        AA = np.zeros((ns, ns))
+        lam = np.empty(ns)
+        for j in range(m - 1):
+            for k in range(3):
+                lam[3 * j + k] = ho[3 * j + k] - ho[3 * (j + 1) + k]  # Â h_oS (the mean cancels)
+                AA[3 * j + k, 3 * j + k] = 2.0
+                if j > 0:
+                    AA[3 * j + k, 3 * (j - 1) + k] = -1.0
+                if j < m - 2:
+                    AA[3 * j + k, 3 * (j + 1) + k] = -1.0
+        solve_inplace(AA, lam, ns)
+        gain = cf[CF_SQ : CF_SQ + n_ctrl]
+        des = cf[CF_SQ + n_ctrl : CF_SQ + 2 * n_ctrl]
+        lamS = np.zeros(ns)
+        for c in range(n_ctrl):
+            lam_out[c] = lam[ctrl[c]]
+            lamS[ctrl[c]] = des[c] + gain[c] * integral[c]
+        # Dᵀ Âᵀ (n_q × ns): D_i = J_oi⁻¹ J_tip,i, block (i, i) = D_iᵀ, block (i, i−1) = −D_iᵀ
+        DtAt = np.zeros((nq, ns))
+        for i in range(m):
+            rx, ry = lev[i, 0], lev[i, 1]
+            Joinv[0, 0], Joinv[0, 1], Joinv[0, 2] = 1.0, 0.0, ry
+            Joinv[1, 0], Joinv[1, 1], Joinv[1, 2] = 0.0, 1.0, -rx
+            Joinv[2, 0], Joinv[2, 1], Joinv[2, 2] = 0.0, 0.0, 1.0
+            DiT = (Joinv @ Jt[i]).T
+            if i < m - 1:
+                DtAt[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] += DiT
+            if i > 0:
+                DtAt[3 * i : 3 * i + 3, 3 * (i - 1) : 3 * i] -= DiT
+        if n_unc > 0:
+            # λ_Sn from D_pᵀ Âᵀ λ_S = 0 (eq. 14)
+            Dn = np.empty((n_unc, n_unc))
+            r = np.zeros(n_unc)
+            for p in range(n_pas):
+                for c in range(n_unc):
+                    Dn[p, c] = DtAt[pas[p], unc[c]]
+                for c in range(n_ctrl):
+                    r[p] -= DtAt[pas[p], ctrl[c]] * lamS[ctrl[c]]
+            if not solve_inplace(Dn, r, n_unc):
+                return False
+            for c in range(n_unc):
+                lamS[unc[c]] = r[c]
+        tau_out += DtAt @ lamS
+        dt = cf[CF_DT]
+        for c in range(n_ctrl):
+            integral[c] += dt * (des[c] - lam_out[c])
+    for p in range(n_pas):
+        tau_out[pas[p]] = 0.0
+    return True
