@@ -138,18 +138,20 @@ def tip_jacobian3(P, i, q, o, Jt):
 
 
 @njit(cache=True)
-def arm_terms(P, i, q, dq, o, Jt, Jtd, M, C, gvec, grav_x, grav_y):
-    """Tip Jacobian, its derivative, ``M``, Christoffel ``C`` and ``g`` of arm ``i`` (module docstring of arm.py)."""
+def arm_terms(P, i, q, dq, o, Jt, Jtd, M, C, gvec, grav_x, grav_y, T):
+    """Tip Jacobian, its derivative, ``M``, Christoffel ``C`` and ``g`` of arm ``i`` (module docstring of arm.py).
+
+    ``T`` (3 × 3) is scratch for the cosines, sines and absolute rates of the links.
+    """
     a = ARM_STRIDE * i
-    phi = np.empty(3)
-    w = np.empty(3)
     acc_phi = P[a + O_BASE + 2]
     acc_w = 0.0
     for k in range(3):
         acc_phi += q[o + k]
         acc_w += dq[o + k]
-        phi[k] = acc_phi
-        w[k] = acc_w
+        T[0, k] = np.cos(acc_phi)
+        T[1, k] = np.sin(acc_phi)
+        T[2, k] = acc_w
     # tip Jacobian and derivative: column j sums the levers of links k ≥ j
     sx = 0.0
     sy = 0.0
@@ -157,42 +159,38 @@ def arm_terms(P, i, q, dq, o, Jt, Jtd, M, C, gvec, grav_x, grav_y):
     dy = 0.0
     for k in range(2, -1, -1):
         lk = P[a + O_LEN + k]
-        c, s = np.cos(phi[k]), np.sin(phi[k])
+        c, s = T[0, k], T[1, k]
         sx -= lk * s
         sy += lk * c
-        dx -= lk * c * w[k]
-        dy -= lk * s * w[k]
+        dx -= lk * c * T[2, k]
+        dy -= lk * s * T[2, k]
         Jt[0, k], Jt[1, k], Jt[2, k] = sx, sy, 1.0
         Jtd[0, k], Jtd[1, k], Jtd[2, k] = dx, dy, 0.0
     # N_ab = H_ab cos(φa − φb) + δ_ab I_a ; N'_ab = H_ab sin(φa − φb) ω_b ; M = Tᵀ N T, C = Tᵀ N' T
-    N = np.empty((3, 3))
-    Nc = np.empty((3, 3))
     for p in range(3):
         for r in range(3):
             Hpr = P[a + O_H + 3 * p + r]
-            d = phi[p] - phi[r]
-            N[p, r] = Hpr * np.cos(d)
-            Nc[p, r] = Hpr * np.sin(d) * w[r]
-        N[p, p] += P[a + O_INERTIA + p]
-    # suffix sums: (TᵀXT)_jk = Σ_{p≥j} Σ_{r≥k} X_pr
-    for X, out in ((N, M), (Nc, C)):
-        for p in range(3):
-            acc = 0.0
-            for r in range(2, -1, -1):
-                acc += X[p, r]
-                out[p, r] = acc
-        for r in range(3):
-            acc = 0.0
-            for p in range(2, -1, -1):
-                acc += out[p, r]
-                out[p, r] = acc
+            M[p, r] = Hpr * (T[0, p] * T[0, r] + T[1, p] * T[1, r])
+            C[p, r] = Hpr * (T[1, p] * T[0, r] - T[0, p] * T[1, r]) * T[2, r]
+        M[p, p] += P[a + O_INERTIA + p]
+    # suffix sums in place: (TᵀXT)_jk = Σ_{p≥j} Σ_{r≥k} X_pr
+    for p in range(3):
+        M[p, 1] += M[p, 2]
+        M[p, 0] += M[p, 1]
+        C[p, 1] += C[p, 2]
+        C[p, 0] += C[p, 1]
+    for r in range(3):
+        M[1, r] += M[2, r]
+        M[0, r] += M[1, r]
+        C[1, r] += C[2, r]
+        C[0, r] += C[1, r]
     # gravity: g_j = −Σ_{k≥j} W_k (u⊥(φ_k)·g), W_k = m_k r_k + l_k Σ_{p>k} m_p
     acc = 0.0
     tail_mass = 0.0
     for k in range(2, -1, -1):
         Wk = P[a + O_MASS + k] * P[a + O_COM + k] + P[a + O_LEN + k] * tail_mass
         tail_mass += P[a + O_MASS + k]
-        acc -= Wk * (-np.sin(phi[k]) * grav_x + np.cos(phi[k]) * grav_y)
+        acc -= Wk * (-T[1, k] * grav_x + T[0, k] * grav_y)
         gvec[k] = acc
 
 
@@ -223,6 +221,7 @@ def make_work(m):
         np.zeros(nq),  # 10 rhs / h
         np.zeros((m, 3, 3)),  # 11 M_i⁻¹
         np.zeros(3),  # 12 tmp3
+        np.zeros((3, 3)),  # 13 link trig scratch
     )
 
 
@@ -250,7 +249,7 @@ def chain_state(P, m, x, v, q_near, W):
         u0, u1, u2 = v[0] - ry * v[2], v[1] + rx * v[2], v[2]
         for r in range(3):
             dq[3 * i + r] = Jti[i, r, 0] * u0 + Jti[i, r, 1] * u1 + Jti[i, r, 2] * u2
-        arm_terms(P, i, q, dq, 3 * i, Jt[i], Jtd[i], Mi[i], Ci[i], gi[i], grav_x, grav_y)
+        arm_terms(P, i, q, dq, 3 * i, Jt[i], Jtd[i], Mi[i], Ci[i], gi[i], grav_x, grav_y, W[13])
     return True
 
 

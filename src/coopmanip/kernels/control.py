@@ -25,6 +25,27 @@ CF_DT = 34
 CF_SQ = 35  # squeeze gain (n_ctrl) then desired (n_ctrl)
 
 
+@njit(cache=True, inline="always")
+def mm(A, B, out, transpose_a=False):
+    """``out = A B`` (or ``Aᵀ B``) for 3 × 3 matrices, without BLAS call overhead."""
+    for r in range(3):
+        for c in range(3):
+            acc = 0.0
+            for k in range(3):
+                acc += (A[k, r] if transpose_a else A[r, k]) * B[k, c]
+            out[r, c] = acc
+
+
+@njit(cache=True, inline="always")
+def mv(A, x, out, transpose_a=False):
+    """``out = A x`` (or ``Aᵀ x``) for a 3 × 3 matrix."""
+    for r in range(3):
+        acc = 0.0
+        for k in range(3):
+            acc += (A[k, r] if transpose_a else A[r, k]) * x[k]
+        out[r] = acc
+
+
 @njit(cache=True)
 def quintic(cf, t, xd, dxd, ddxd):
     """Reference of :class:`coopmanip.task.QuinticTask`."""
@@ -108,20 +129,37 @@ def control_step(Pn, m, ci, cf, Xb, t, q_meas, dq_meas, h_meas, integral, W, tau
     gbar[0], gbar[1], gbar[2] = -mo * gx, -mo * gy, 0.0
     Jo = np.empty((3, 3))
     tmp = np.empty((3, 3))
+    tmp2 = np.empty((3, 3))
+    BtM = np.empty((3, 3))
+    t3 = np.empty(3)
     for i in range(m):
         rx, ry = lev[i, 0], lev[i, 1]
         Jo[0, 0], Jo[0, 1], Jo[0, 2] = 1.0, 0.0, -ry
         Jo[1, 0], Jo[1, 1], Jo[1, 2] = 0.0, 1.0, rx
         Jo[2, 0], Jo[2, 1], Jo[2, 2] = 0.0, 0.0, 1.0
-        Bq[i] = Jti[i] @ Jo
-        tmp[:] = -(Jtd[i] @ Bq[i])
+        mm(Jti[i], Jo, Bq[i])
+        mm(Jtd[i], Bq[i], tmp)
+        for r in range(3):
+            for c in range(3):
+                tmp[r, c] = -tmp[r, c]
         tmp[0, 2] += -rx * v[2]
         tmp[1, 2] += -ry * v[2]
-        Bqd[i] = Jti[i] @ tmp
-        BtM = Bq[i].T @ Mi[i]
-        Mbar += BtM @ Bq[i]
-        Cbar += BtM @ Bqd[i] + Bq[i].T @ (Ci[i] @ Bq[i])
-        gbar += Bq[i].T @ gi[i]
+        mm(Jti[i], tmp, Bqd[i])
+        mm(Bq[i], Mi[i], BtM, True)
+        mm(BtM, Bq[i], tmp)
+        mm(BtM, Bqd[i], tmp2)
+        for r in range(3):
+            for c in range(3):
+                Mbar[r, c] += tmp[r, c]
+                Cbar[r, c] += tmp2[r, c]
+        mm(Ci[i], Bq[i], tmp)
+        mm(Bq[i], tmp, tmp2, True)
+        for r in range(3):
+            for c in range(3):
+                Cbar[r, c] += tmp2[r, c]
+        mv(Bq[i], gi[i], t3, True)
+        for r in range(3):
+            gbar[r] += t3[r]
     # reference and errors (eq. 21)
     xd, dxd, ddxd = np.empty(3), np.empty(3), np.empty(3)
     quintic(cf, t, xd, dxd, ddxd)
@@ -137,37 +175,58 @@ def control_step(Pn, m, ci, cf, Xb, t, q_meas, dq_meas, h_meas, integral, W, tau
         T11i = cf[CF_T11INV : CF_T11INV + 9].reshape((3, 3))
         T12 = cf[CF_T12 : CF_T12 + 9].reshape((3, 3))
         Ri = cf[CF_RINV : CF_RINV + 9].reshape((3, 3))
-        Tde = np.empty((3, 3))
+        T11 = tmp
+        inv3(T11i, T11)
         s = np.empty(3)
-        # s = T11 ė + T12 e, with T11 ė = solve(T11⁻¹, ė) avoided: keep T11 from its inverse
-        inv3(T11i, Tde)
-        s[:] = Tde @ de + T12 @ e
-        u = -(Ri @ s)
-        r = Cbar @ s - u
-        Mc = Mbar.copy()
-        solve_inplace(Mc, r, 3)  # r ← M̄⁻¹ (C̄ s − u)
-        ddxc[:] = ddxd - T11i @ (T12 @ de + r)  # eq. (25)
+        u = np.empty(3)
+        r = np.empty(3)
+        mv(T11, de, s)
+        mv(T12, e, t3)
+        for k in range(3):
+            s[k] += t3[k]  # s = T11 ė + T12 e
+        mv(Ri, s, u)
+        mv(Cbar, s, r)
+        for k in range(3):
+            u[k] = -u[k]  # u = −R⁻¹ s (eq. 28)
+            r[k] -= u[k]
+        solve_inplace(Mbar.copy(), r, 3)  # r ← M̄⁻¹ (C̄ s − u)
+        mv(T12, de, t3)
+        for k in range(3):
+            t3[k] += r[k]
+        mv(T11i, t3, r)
+        for k in range(3):
+            ddxc[k] = ddxd[k] - r[k]  # eq. (25)
     else:
         u = np.empty(3)
         if not lpv_input(ci, Xb, e, de, u):
             return False
-        r = Cbar @ de
-        Mc = Mbar.copy()
-        solve_inplace(Mc, r, 3)
-        ddxc[:] = ddxd + u - r
+        r = np.empty(3)
+        mv(Cbar, de, r)
+        solve_inplace(Mbar.copy(), r, 3)
+        for k in range(3):
+            ddxc[k] = ddxd[k] + u[k] - r[k]
     # full inverse dynamics τ_v at θ̈_c = B ẍ_c + Ḃ ẋ_o (SPEC §2), and G_i = J_tipᵀ J_oi⁻ᵀ
     tv1 = np.empty(3)
     tv1[0], tv1[1], tv1[2] = mo * ddxc[0] - mo * gx, mo * ddxc[1] - mo * gy, Io * ddxc[2]
     G = np.empty((m, 3, 3))
     Joinv = np.empty((3, 3))
+    qdd = np.empty(3)
     for i in range(m):
-        qdd = Bq[i] @ ddxc + Bqd[i] @ v
-        tau_out[3 * i : 3 * i + 3] = Mi[i] @ qdd + Ci[i] @ dq[3 * i : 3 * i + 3] + gi[i]
+        mv(Bq[i], ddxc, qdd)
+        mv(Bqd[i], v, t3)
+        for k in range(3):
+            qdd[k] += t3[k]
+        for r_ in range(3):
+            acc = gi[i, r_]
+            for c in range(3):
+                acc += Mi[i, r_, c] * qdd[c] + Ci[i, r_, c] * dq[3 * i + c]
+            tau_out[3 * i + r_] = acc
         rx, ry = lev[i, 0], lev[i, 1]
-        Joinv[0, 0], Joinv[0, 1], Joinv[0, 2] = 1.0, 0.0, ry
-        Joinv[1, 0], Joinv[1, 1], Joinv[1, 2] = 0.0, 1.0, -rx
-        Joinv[2, 0], Joinv[2, 1], Joinv[2, 2] = 0.0, 0.0, 1.0
-        G[i] = Jt[i].T @ Joinv.T
+        # G_i = J_tipᵀ J_oi⁻ᵀ, J_oi⁻¹ = [[1, 0, ry], [0, 1, −rx], [0, 0, 1]]
+        for r_ in range(3):
+            G[i, r_, 0] = Jt[i, 0, r_] + ry * Jt[i, 2, r_]
+            G[i, r_, 1] = Jt[i, 1, r_] - rx * Jt[i, 2, r_]
+            G[i, r_, 2] = Jt[i, 2, r_]
     # motion force h_oM: eq. (6) or, with passive joints, eq. (11)
     n_ctrl, n_unc, n_pas = ci[CI_NC], ci[CI_NU], ci[CI_NP]
     pas = ci[CI_LISTS + n_ctrl + n_unc : CI_LISTS + n_ctrl + n_unc + n_pas]
@@ -189,12 +248,23 @@ def control_step(Pn, m, ci, cf, Xb, t, q_meas, dq_meas, h_meas, integral, W, tau
             for c in range(3):
                 L[3 + p, 3 * i + c] = -G[i, k, c]
             rhs[3 + p] = tau_out[j]
-        LLt = L @ L.T
+        LLt = np.zeros((nr, nr))
+        for r_ in range(nr):
+            for c in range(nr):
+                acc = 0.0
+                for j in range(nq):
+                    acc += L[r_, j] * L[c, j]
+                LLt[r_, c] = acc
         if not solve_inplace(LLt, rhs, nr):
             return False
-        hoM[:] = L.T @ rhs  # minimum-norm solution (pseudo-inverse)
+        for j in range(nq):  # minimum-norm solution (pseudo-inverse)
+            acc = 0.0
+            for r_ in range(nr):
+                acc += L[r_, j] * rhs[r_]
+            hoM[j] = acc
     for i in range(m):
-        tau_out[3 * i : 3 * i + 3] += G[i] @ hoM[3 * i : 3 * i + 3]
+        for r_ in range(3):
+            tau_out[3 * i + r_] += G[i, r_, 0] * hoM[3 * i] + G[i, r_, 1] * hoM[3 * i + 1] + G[i, r_, 2] * hoM[3 * i + 2]
     # squeeze-force integral law (eqs. 13, 15, 16)
     if ci[CI_SQ] == 1:
         ns = 3 * (m - 1)
@@ -227,17 +297,15 @@ def control_step(Pn, m, ci, cf, Xb, t, q_meas, dq_meas, h_meas, integral, W, tau
             lam_out[c] = lam[ctrl[c]]
             lamS[ctrl[c]] = des[c] + gain[c] * integral[c]
         # Dᵀ Âᵀ (n_q × ns): D_i = J_oi⁻¹ J_tip,i, block (i, i) = D_iᵀ, block (i, i−1) = −D_iᵀ
+        # D_iᵀ = (J_oi⁻¹ J_tip,i)ᵀ = G_i
         DtAt = np.zeros((nq, ns))
         for i in range(m):
-            rx, ry = lev[i, 0], lev[i, 1]
-            Joinv[0, 0], Joinv[0, 1], Joinv[0, 2] = 1.0, 0.0, ry
-            Joinv[1, 0], Joinv[1, 1], Joinv[1, 2] = 0.0, 1.0, -rx
-            Joinv[2, 0], Joinv[2, 1], Joinv[2, 2] = 0.0, 0.0, 1.0
-            DiT = (Joinv @ Jt[i]).T
-            if i < m - 1:
-                DtAt[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] += DiT
-            if i > 0:
-                DtAt[3 * i : 3 * i + 3, 3 * (i - 1) : 3 * i] -= DiT
+            for r_ in range(3):
+                for c in range(3):
+                    if i < m - 1:
+                        DtAt[3 * i + r_, 3 * i + c] += G[i, r_, c]
+                    if i > 0:
+                        DtAt[3 * i + r_, 3 * (i - 1) + c] -= G[i, r_, c]
         if n_unc > 0:
             # λ_Sn from D_pᵀ Âᵀ λ_S = 0 (eq. 14)
             Dn = np.empty((n_unc, n_unc))
@@ -251,7 +319,11 @@ def control_step(Pn, m, ci, cf, Xb, t, q_meas, dq_meas, h_meas, integral, W, tau
                 return False
             for c in range(n_unc):
                 lamS[unc[c]] = r[c]
-        tau_out += DtAt @ lamS
+        for j in range(nq):
+            acc = 0.0
+            for c in range(ns):
+                acc += DtAt[j, c] * lamS[c]
+            tau_out[j] += acc
         dt = cf[CF_DT]
         for c in range(n_ctrl):
             integral[c] += dt * (des[c] - lam_out[c])

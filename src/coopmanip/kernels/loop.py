@@ -48,6 +48,12 @@ def disturbance(dist, nq, t, out):
 def _rate(P, m, t, x, v, q_near, tau, dist, W, tf, td, tot, ddx, h):
     if not chain_state(P, m, x, v, q_near, W):
         return STATUS_UNREACHABLE
+    return _accel(P, m, t, x, v, tau, dist, W, tf, td, tot, ddx, h)
+
+
+@njit(cache=True)
+def _accel(P, m, t, x, v, tau, dist, W, tf, td, tot, ddx, h):
+    """Accelerations and wrenches at the chain state already in ``W``."""
     nq = 3 * m
     friction(P, m, W[1], tf)
     disturbance(dist, nq, t, td)
@@ -59,17 +65,21 @@ def _rate(P, m, t, x, v, q_near, tau, dist, W, tf, td, tot, ddx, h):
 
 
 @njit(cache=True)
-def plant_step(P, m, t, x, v, q, tau, dist, dt, substeps, W, scratch):
-    """RK4 over ``dt`` with ``tau`` held; updates ``x, v, q`` in place. Returns a status."""
+def plant_step(P, m, t, x, v, q, tau, dist, dt, substeps, W, scratch, a_start):
+    """RK4 over ``dt`` with ``tau`` held; updates ``x, v, q`` in place. Returns a status.
+
+    ``a_start`` is the acceleration already known at the start state (first stage).
+    """
     tf, td, tot, h = scratch[0], scratch[1], scratch[2], scratch[3]
-    a1, a2, a3, a4 = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    a1, a2, a3, a4 = a_start.copy(), np.empty(3), np.empty(3), np.empty(3)
     xs, vs = np.empty(3), np.empty(3)
     hstep = dt / substeps
-    for _ in range(substeps):
-        st = _rate(P, m, t, x, v, q, tau, dist, W, tf, td, tot, a1, h)
-        if st != STATUS_OK:
-            return st
-        q[:] = W[0]
+    for sub in range(substeps):
+        if sub > 0:
+            st = _rate(P, m, t, x, v, q, tau, dist, W, tf, td, tot, a1, h)
+            if st != STATUS_OK:
+                return st
+            q[:] = W[0]
         for k in range(3):
             xs[k] = x[k] + 0.5 * hstep * v[k]
             vs[k] = v[k] + 0.5 * hstep * a1[k]
@@ -141,8 +151,8 @@ def run_one(Pt, Pn, m, ci, cf, Xb, dist, x0, q0, dt, steps, substeps, r_steps, m
             hm[j] = h[j] + noise_h[k, j]
         if not control_step(Pn, m, ci, cf, Xb, t, qm, dqm, hm, integral, Wc, tau, xe, ve, lam):
             return STATUS_UNREACHABLE, k
-        # the true wrench under the new torque, and its squeeze part at the object's COM
-        st = _rate(Pt, m, t, x, v, q, tau, dist, W, tf, td, tot, ddx, h)
+        # the true wrench under the new torque (same chain state), and its squeeze part at the object's COM
+        st = _accel(Pt, m, t, x, v, tau, dist, W, tf, td, tot, ddx, h)
         if st != STATUS_OK:
             return st, k
         lev = W[8]
@@ -183,7 +193,7 @@ def run_one(Pt, Pn, m, ci, cf, Xb, dist, x0, q0, dt, steps, substeps, r_steps, m
                 e2 += (x[j] - xd[j]) ** 2
             index[IX_FINAL_ERR] = np.sqrt(e2)
             break
-        st = plant_step(Pt, m, t, x, v, q, tau, dist, dt, substeps, W, scratch)
+        st = plant_step(Pt, m, t, x, v, q, tau, dist, dt, substeps, W, scratch, ddx)
         if st != STATUS_OK:
             return st, k + 1
         for j in range(nq):
