@@ -1,0 +1,109 @@
+"""The compiled closed loop against the numpy reference (an independent implementation).
+
+Both engines integrate the same equations with the same RK4 steps and the same seeded
+sensor noise, so they must agree to round-off: the tolerances (1e-10 relative to each
+array's scale) allow for the different order of floating-point operations only.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coopmanip.controllers.compiled import CompiledController
+from coopmanip.controllers.cooperative import CooperativeController, Measurement, SqueezeLaw
+from coopmanip.controllers.laws import ComputedTorqueLaw, GameTheoryLaw
+from coopmanip.kernels.loop import IX_EHOS, IX_ETAU, IX_L2SQ, N_INDEX, run_batch
+from coopmanip.kernels.pack import pack_controller, pack_system
+from coopmanip.model.system import joint_state
+from coopmanip.model.uarm2 import paper_disturbance, paper_task, uarm2_system
+from coopmanip.plant import Plant, WindowedSineDisturbance
+from coopmanip.simulation import SensorNoise, simulate
+from coopmanip.synthesis.game import solve_game_theory
+from coopmanip.task import QuinticTask
+
+NOISE = SensorNoise(q=1e-4, dq=1e-3, h=1e-2)
+
+
+def _game_law():
+    """The paper's game-theory weights (§6.1)."""
+    return GameTheoryLaw(solve_game_theory(gamma=4.0, Q1=np.eye(3), Q2=10 * np.eye(3), Q12=np.zeros((3, 3)), R=np.eye(3)))
+
+
+def _ct_law():
+    return ComputedTorqueLaw(np.full(3, 100.0), np.full(3, 20.0))
+
+
+def _assert_same(a, b, what):
+    scale = max(np.abs(b).max(), 1e-12)
+    assert np.abs(a - b).max() <= 1e-10 * scale + 1e-15, f"{what}: engines differ by {np.abs(a - b).max():.3g}"
+
+
+@pytest.mark.parametrize("under", [False, True], ids=["full", "under"])
+@pytest.mark.parametrize("law", ["ct", "game"])
+def test_compiled_equals_reference_uarm2(under, law):
+    truth = uarm2_system(underactuated=under, viscous=(0.02,) * 3, coulomb=(0.03,) * 3)
+    nominal = uarm2_system(underactuated=under)
+    ctl = CooperativeController(nominal, paper_task(), _game_law() if law == "game" else _ct_law(),
+                                SqueezeLaw(0.9, 0.0), 1e-3)
+    plant = Plant(truth, disturbance=paper_disturbance())
+    fast = simulate(plant, ctl, 0.1, sensors=NOISE, seed=7)
+    ref = simulate(plant, ctl, 0.1, sensors=NOISE, seed=7, engine="reference")
+    for key, value in ref.arrays().items():
+        _assert_same(fast.arrays()[key], value, key)
+    if under:
+        assert np.all(fast.tau[:, 0] == 0.0), "passive joint must receive exactly zero torque"
+
+
+def test_compiled_equals_reference_three_arms(three_arm_under):
+    """m = 3 with two passive joints: the kernels are generic in the number of arms."""
+    from tests.conftest import THREE_ARM_POSE
+
+    x0 = np.asarray(THREE_ARM_POSE)
+    task = QuinticTask(tuple(x0), tuple(x0 + [0.01, -0.01, 0.05]), 1.0)
+    ctl = CooperativeController(three_arm_under, task, _ct_law(), SqueezeLaw(0.9, 0.0), 1e-3)
+    n_q = three_arm_under.n_q
+    dist = WindowedSineDisturbance((0.01,) * n_q, tuple(np.linspace(5, 15, n_q)), center=0.05, width=0.1)
+    plant = Plant(three_arm_under, disturbance=dist)
+    fast = simulate(plant, ctl, 0.05, sensors=NOISE, seed=1)
+    ref = simulate(plant, ctl, 0.05, sensors=NOISE, seed=1, engine="reference")
+    for key, value in ref.arrays().items():
+        _assert_same(fast.arrays()[key], value, key)
+
+
+@pytest.mark.parametrize("under", [False, True], ids=["full", "under"])
+def test_compiled_controller_step_equals_reference(under):
+    system = uarm2_system(underactuated=under)
+    ctl = CooperativeController(system, paper_task(), _game_law(), SqueezeLaw(0.9, 0.0), 1e-3)
+    q, dq = joint_state(system, [0.21, 0.36, 0.02], [0.01, 0.01, 0.05])
+    meas = Measurement(1.3, q, dq, np.array([[0.1, 0.2, 0.01], [-0.05, 0.1, 0.0]]))
+    integral = np.array([0.1, -0.2, 0.3])[: len(ctl.initial_integral())]
+    a, b = ctl.step(meas, integral), CompiledController(ctl).step(meas, integral)
+    for name in ("tau", "integral", "x_o", "dx_o", "lam"):
+        _assert_same(getattr(b, name), getattr(a, name), name)
+
+
+def test_batch_equals_single_run():
+    """run_batch (parallel, indexes only) reproduces the single-run indexes of each sample."""
+    nominal = uarm2_system(underactuated=True)
+    ctl = CooperativeController(nominal, paper_task(), _game_law(), SqueezeLaw(0.9, 0.0), 1e-3)
+    ci, cf, Xb = pack_controller(ctl)
+    truths = [uarm2_system(underactuated=True, viscous=(v,) * 3, coulomb=(c,) * 3) for v, c in [(0.0, 0.0), (0.02, 0.03), (0.05, 0.01)]]
+    dists = [paper_disturbance(s) for s in (0.0, 1.0, 2.0)]
+    seeds = np.array([3, 4, 5])
+    steps, dt = 200, 1e-3
+    x0 = np.asarray(paper_task().reference(0.0)[0])
+    q0 = joint_state(nominal, x0)
+    B = len(truths)
+    index, status, fail = np.zeros((B, N_INDEX)), np.zeros(B, np.int64), np.zeros(B, np.int64)
+    run_batch(np.stack([pack_system(s) for s in truths]), pack_system(nominal), 2, ci, cf, Xb,
+              np.stack([d.vector() for d in dists]), x0, q0, dt, steps, 1, steps, 50.0, np.ones(3), np.ones(3),
+              np.array([NOISE.q, NOISE.dq, NOISE.h]), seeds, index, status, fail)
+    assert np.all(status == 0)
+    for b in range(B):
+        traj = simulate(Plant(truths[b], disturbance=dists[b]), ctl, steps * dt, sensors=NOISE, seed=int(seeds[b]))
+        e = np.hstack([traj.dx_o - traj.dx_o_des, traj.x_o - traj.x_o_des])
+        l2sq = np.trapezoid(np.sum(e**2, axis=1), traj.t)
+        e_tau = np.abs(traj.tau[:-1]).sum() * dt
+        e_hos = np.trapezoid(np.abs(traj.h_oS).sum(axis=1), traj.t)
+        np.testing.assert_allclose(index[b, [IX_L2SQ, IX_ETAU, IX_EHOS]], [l2sq, e_tau, e_hos], rtol=1e-10)
