@@ -1,0 +1,235 @@
+"""Animated GIF of a run: the arms carrying the object along the desired path.
+
+Geometry comes from the model (model.json, SPEC §4; the plant's part is drawn,
+since ``q`` and ``x_o`` are the plant's) by forward kinematics:
+
+* arm joints and tip: absolute link angles ``φ_k = θ_base + Σ_{j≤k} q_j`` and
+  ``p_k = p_base + Σ_{j≤k} l_j (cos φ_j, sin φ_j)``;
+* grasp points: ``p_o + R(φ_o) r_i`` (eq. 1's constraint ``grasp_i(x_o) = tip_i(q_i)``),
+
+so with a consistent trajectory every arm's tip lies on its grasp point. Links are
+thick lines, active joints filled dots, passive joints hollow circles, the object a
+thick bar (two arms) or polygon (more) through its grasp points.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Mapping
+
+import matplotlib as mpl
+import numpy as np
+from matplotlib.animation import PillowWriter
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+
+from coopmanip.io.figures import _atomic_output, _model_part
+
+__all__ = ["FrameGeometry", "link_points", "grasp_points", "frame_geometry", "frame_indices", "write_animation"]
+
+#: Frame size and resolution: 5 × 4 in at 80 dpi (400 × 320 px).
+FIGSIZE = (5.0, 4.0)
+DPI = 80
+
+_RC = {"font.size": 8, "axes.titlesize": 9, "axes.labelsize": 8, "legend.fontsize": 7,
+       "xtick.labelsize": 7, "ytick.labelsize": 7, "axes.grid": True, "grid.alpha": 0.3}
+
+
+@dataclass(frozen=True)
+class FrameGeometry:
+    """What one frame draws, in world coordinates (m)."""
+
+    arms: tuple[np.ndarray, ...]  # per arm, (n + 1, 2): joint 1 (the base) … joint n, then the tip
+    grasps: np.ndarray  # (m, 2): grasp points of the object at x_o
+    com: np.ndarray  # (2,): the object's COM
+
+
+def link_points(arm: Mapping, q) -> np.ndarray:
+    """Joint positions and tip of one arm, shape (n + 1, 2), by forward kinematics.
+
+    ``arm`` is a model.json arm (``base = [x, y, θ]``, ``lengths``). Row 0 is the
+    base (joint 1), row k the end of link k, the last row the tip.
+
+    >>> link_points({"base": [0.1, 0.2, np.pi / 2], "lengths": [0.3, 0.2]}, [-np.pi / 2, np.pi / 2]).round(6)
+    array([[0.1, 0.2],
+           [0.4, 0.2],
+           [0.4, 0.4]])
+    """
+    base = np.asarray(arm["base"], dtype=float)
+    lengths = np.asarray(arm["lengths"], dtype=float)
+    q = np.asarray(q, dtype=float)
+    if base.shape != (3,):
+        raise ValueError(f"arm base: expected [x, y, theta], got {arm['base']}")
+    if q.shape != lengths.shape:
+        raise ValueError(f"link_points: {lengths.size} links but {q.size} joint angles")
+    phi = base[2] + np.cumsum(q)
+    steps = lengths[:, None] * np.column_stack([np.cos(phi), np.sin(phi)])
+    return np.vstack([base[:2], base[:2] + np.cumsum(steps, axis=0)])
+
+
+def grasp_points(obj: Mapping, x_o) -> np.ndarray:
+    """World positions of the object's grasp points, shape (m, 2): ``p_o + R(φ_o) r_i``.
+
+    >>> grasp_points({"grasps": [[0.1, 0.0, 0.0]]}, [1.0, 2.0, np.pi / 2]).round(6)
+    array([[1. , 2.1]])
+    """
+    x_o = np.asarray(x_o, dtype=float)
+    r = np.asarray(obj["grasps"], dtype=float).reshape(-1, 3)[:, :2]
+    c, s = np.cos(x_o[2]), np.sin(x_o[2])
+    return x_o[:2] + r @ np.array([[c, s], [-s, c]])
+
+
+def frame_geometry(model: Mapping, x_o, q) -> FrameGeometry:
+    """Everything one frame draws at object pose ``x_o`` and stacked joints ``q``."""
+    M = _model_part(model)
+    arms = M["arms"]
+    sizes = [len(a["lengths"]) for a in arms]
+    q = np.asarray(q, dtype=float)
+    if q.shape != (sum(sizes),):
+        raise ValueError(f"frame_geometry: the model's arms have {sum(sizes)} joints, q has shape {q.shape}")
+    if len(M["object"]["grasps"]) != len(arms):
+        raise ValueError(f"model: {len(M['object']['grasps'])} grasps for {len(arms)} arms; expected one per arm")
+    starts = np.concatenate([[0], np.cumsum(sizes)])
+    pts = tuple(link_points(a, q[starts[i] : starts[i + 1]]) for i, a in enumerate(arms))
+    x_o = np.asarray(x_o, dtype=float)
+    return FrameGeometry(arms=pts, grasps=grasp_points(M["object"], x_o), com=x_o[:2].copy())
+
+
+def frame_indices(t, *, fps: float, duration_s: float | None = None, max_frames: int = 100) -> tuple[np.ndarray, float]:
+    """Samples to draw and the GIF's frame rate.
+
+    The GIF lasts ``duration_s`` (default: the run's span ``t[-1] − t[0]``, real
+    time) with ``round(fps · duration)`` frames, at most ``max_frames`` and at most
+    one per sample; frames are evenly spaced in ``t`` (nearest sample) and the rate
+    is lowered where the cap applies, so the duration holds. Returns
+    ``(indices, fps_used)``.
+    """
+    t = np.asarray(t, dtype=float)
+    if not fps > 0:
+        raise ValueError(f"fps: must be > 0, got {fps}")
+    if max_frames < 1:
+        raise ValueError(f"max_frames: must be ≥ 1, got {max_frames}")
+    span = float(t[-1] - t[0]) if t.size > 1 else 0.0
+    duration = span if duration_s is None else float(duration_s)
+    if duration_s is not None and not duration > 0:
+        raise ValueError(f"duration_s: must be > 0, got {duration_s}")
+    if t.size < 2 or span <= 0 or duration <= 0:
+        return np.zeros(1, dtype=int), float(fps)
+    n = int(min(max(round(fps * duration), 2), max_frames, t.size))
+    times = np.linspace(t[0], t[-1], n)
+    right = np.clip(np.searchsorted(t, times), 1, t.size - 1)
+    left = right - 1
+    idx = np.where(times - t[left] <= t[right] - times, left, right)
+    return idx, n / duration
+
+
+def write_animation(
+    traj: Mapping,
+    model: Mapping,
+    path: Path,
+    *,
+    fps: float = 20,
+    duration_s: float | None = None,
+    max_frames: int = 100,
+    title: str | None = None,
+) -> Path:
+    """Write a GIF of the arms carrying the object (see the module docstring).
+
+    Needs ``t, x_o, q`` from the trajectory (``x_o_des`` too, for the desired path).
+    Frames as :func:`frame_indices`; written atomically; returns ``path``.
+    """
+    path = Path(path)
+    arrays = {}
+    for name in ("t", "x_o", "q", "x_o_des"):
+        try:
+            arrays[name] = np.asarray(traj[name], dtype=float)
+        except KeyError:
+            if name != "x_o_des":
+                raise ValueError(f"write_animation: trajectory lacks {name} (SPEC §4 arrays)") from None
+    t, x_o, q = arrays["t"], arrays["x_o"], arrays["q"]
+    if t.ndim != 1 or t.size == 0 or x_o.shape != (t.size, 3) or q.ndim != 2 or q.shape[0] != t.size:
+        raise ValueError(f"write_animation: expected t (N,), x_o (N, 3), q (N, n_q); got {t.shape}, {x_o.shape}, {q.shape}")
+    M = _model_part(model)
+    idx, fps_used = frame_indices(t, fps=fps, duration_s=duration_s, max_frames=max_frames)
+    frames = [frame_geometry(M, x_o[k], q[k]) for k in idx]
+    passive = [np.asarray(a.get("passive", ()) or [False] * len(a["lengths"]), dtype=bool) for a in M["arms"]]
+    for i, (p, a) in enumerate(zip(passive, M["arms"])):
+        if p.shape != (len(a["lengths"]),):
+            raise ValueError(f"model: arm {i + 1} has {len(a['lengths'])} links but {p.size} passive flags")
+    x_des = arrays.get("x_o_des")
+
+    with mpl.rc_context(_RC):
+        fig = Figure(figsize=FIGSIZE, dpi=DPI, layout="constrained")
+        FigureCanvasAgg(fig)
+        ax = fig.add_subplot()
+        _set_limits(ax, frames, x_des)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        if title:
+            ax.set_title(title)
+
+        handles = []
+        if x_des is not None:
+            handles += ax.plot(x_des[:, 0], x_des[:, 1], color="0.35", lw=0.8, label="desired path", zorder=1)
+        trail, = ax.plot([], [], color="C3", lw=1.0, label="object COM", zorder=5)
+        com, = ax.plot([], [], "+", color="C3", ms=7, mew=1.5, zorder=5)
+        handles.append(trail)
+        bases = np.array([a["base"][:2] for a in M["arms"]], dtype=float)
+        ax.plot(bases[:, 0], bases[:, 1], "s", color="0.4", ms=8, zorder=1)
+        links, active_dots, passive_dots = [], [], []
+        for i in range(len(M["arms"])):
+            line, = ax.plot([], [], "-", lw=5, color=f"C{i % 10}", alpha=0.85, solid_capstyle="round",
+                            label=f"arm {i + 1}", zorder=2)
+            links.append(line)
+            active_dots.append(ax.plot([], [], "o", color="k", ms=4, zorder=4)[0])
+            passive_dots.append(ax.plot([], [], "o", mfc="white", mec="k", mew=1.5, ms=7, zorder=4)[0])
+        handles += links
+        bar, = ax.plot([], [], "-", color="k", lw=6, solid_capstyle="butt", label="object", zorder=3)
+        handles.append(bar)
+        if any(p.any() for p in passive):
+            handles.append(Line2D([], [], ls="none", marker="o", mfc="white", mec="k", mew=1.5, ms=7,
+                                  label="passive joint"))
+        fig.legend(handles=handles, loc="outside lower center", ncol=3, framealpha=0.8)
+        stamp = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", ha="left", fontsize=8,
+                        bbox={"boxstyle": "round", "fc": "white", "ec": "0.7", "alpha": 0.85})
+        fig.canvas.draw()  # lay out once, then keep that layout for every frame
+        fig.set_layout_engine("none")
+
+        def draw(k: int, geo: FrameGeometry) -> None:
+            for i, pts in enumerate(geo.arms):
+                links[i].set_data(pts[:, 0], pts[:, 1])
+                joints = pts[:-1]
+                active_dots[i].set_data(joints[~passive[i], 0], joints[~passive[i], 1])
+                passive_dots[i].set_data(joints[passive[i], 0], joints[passive[i], 1])
+            g = geo.grasps if len(geo.grasps) <= 2 else np.vstack([geo.grasps, geo.grasps[:1]])
+            bar.set_data(g[:, 0], g[:, 1])
+            trail.set_data(x_o[: k + 1, 0], x_o[: k + 1, 1])
+            com.set_data([geo.com[0]], [geo.com[1]])
+            stamp.set_text(f"t = {t[k]:.2f} s")
+
+        writer = PillowWriter(fps=fps_used)
+        with _atomic_output(path) as tmp:
+            with writer.saving(fig, tmp, dpi=DPI):
+                for k, geo in zip(idx, frames):
+                    draw(int(k), geo)
+                    writer.grab_frame()
+    return path
+
+
+def _set_limits(ax, frames: list[FrameGeometry], x_des: np.ndarray | None) -> None:
+    """Fixed, equal-aspect limits that hold every drawn point of every frame."""
+    pts = [p for f in frames for p in (*f.arms, f.grasps, f.com[None])]
+    if x_des is not None:
+        pts.append(x_des[:, :2])
+    allpts = np.vstack(pts)
+    allpts = allpts[np.isfinite(allpts).all(axis=1)]
+    if allpts.size == 0:
+        raise ValueError("write_animation: no finite point to draw (q or x_o are all NaN)")
+    lo, hi = allpts.min(axis=0), allpts.max(axis=0)
+    centre, half = (lo + hi) / 2, np.maximum((hi - lo) / 2, 1e-3) * 1.1
+    half[1] *= 1.1  # headroom for the time stamp
+    ax.set_xlim(centre[0] - half[0], centre[0] + half[0])
+    ax.set_ylim(centre[1] - half[1], centre[1] + half[1])
+    ax.set_aspect("equal", adjustable="box")

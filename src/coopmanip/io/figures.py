@@ -1,0 +1,405 @@
+"""Figures of a run: the paper's figs. 2–6 and comparisons between runs.
+
+Inputs are the plain arrays of ``trajectory.npz`` (SPEC §4), as a dict or an
+opened ``NpzFile``: ``t (N,)``, ``x_o, x_o_des (N, 3)`` (m, m, rad),
+``tau, tau_d (N, n_q)`` (arm 1's joints first), ``h_oS (N, 3m)``; the model, when
+given, is ``model.json``'s ``{"plant": M, "nominal": M}`` (or one ``M``).
+Every figure is drawn on its own Agg canvas (no pyplot, no screen, no global
+backend change) and written atomically: to a hidden temporary file in the same
+folder, then ``os.replace``.
+
+Units on the page: positions in m, position errors in mm, angles in degrees,
+forces in N, moments and torques in N m, time in s.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import secrets
+from pathlib import Path
+from typing import Iterator, Mapping
+
+import matplotlib as mpl
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+__all__ = [
+    "FIGURE_NAMES",
+    "COMPARISON_QUANTITIES",
+    "write_run_figures",
+    "object_pose_figure",
+    "tracking_error_figure",
+    "joint_torques_figure",
+    "squeeze_force_figure",
+    "squeeze_comparison_figure",
+    "comparison_figure",
+]
+
+#: File names written by :func:`write_run_figures`, in order.
+FIGURE_NAMES = ("object_pose.png", "tracking_error.png", "joint_torques.png", "squeeze_force.png")
+
+#: Quantities :func:`comparison_figure` can overlay.
+COMPARISON_QUANTITIES = ("tracking_error", "object_pose", "squeeze_force")
+
+DPI = 120
+
+#: Readable on a report page at 100 %: applied while a figure is built and saved.
+_RC = {
+    "font.size": 10,
+    "axes.titlesize": 10,
+    "axes.labelsize": 10,
+    "xtick.labelsize": 9,
+    "ytick.labelsize": 9,
+    "legend.fontsize": 8.5,
+    "figure.titlesize": 11,
+    "lines.linewidth": 1.4,
+    "axes.grid": True,
+    "grid.alpha": 0.3,
+    "legend.framealpha": 0.85,
+}
+
+_POSE_LABELS = (r"$x_o$ (m)", r"$y_o$ (m)", r"$\phi_o$ (deg)")
+_POSE_NAMES = (r"$x_o$", r"$y_o$", r"$\phi_o$")
+_ERROR_LABELS = (r"$x_o - x_o^d$ (mm)", r"$y_o - y_o^d$ (mm)", r"$\phi_o - \phi_o^d$ (deg)")
+_WRENCH_LABELS = (r"$f_x$ (N)", r"$f_y$ (N)", r"$m_z$ (N m)")
+_WRENCH_NAMES = ("force x", "force y", "moment")
+
+
+# --------------------------------------------------------------------------- files
+
+
+@contextlib.contextmanager
+def _atomic_output(path: Path) -> Iterator[Path]:
+    """Yield a temporary path next to ``path``; on success move it onto ``path``.
+
+    The temporary name keeps ``path``'s suffix (writers pick the format from it) and
+    starts with a dot; it is removed if writing fails, so ``path`` is either the old
+    file or the complete new one, never a partial one.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.{secrets.token_hex(4)}.tmp{path.suffix}")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def _new_figure(figsize: tuple[float, float], nrows: int = 1, *, sharex: bool = True):
+    fig = Figure(figsize=figsize, dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrows, 1, sharex=sharex, squeeze=False)[:, 0]
+    return fig, axes
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    path = Path(path)
+    with _atomic_output(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=DPI)
+    return path
+
+
+# --------------------------------------------------------------------------- inputs
+
+
+def _arrays(traj: Mapping, names: tuple[str, ...], what: str) -> dict[str, np.ndarray]:
+    """The named arrays of ``traj`` as floats, checked for presence and length."""
+    out, missing = {}, []
+    for name in names:
+        try:
+            out[name] = np.asarray(traj[name], dtype=float)
+        except KeyError:
+            missing.append(name)
+    if missing:
+        raise ValueError(f"{what}: trajectory lacks {', '.join(missing)} (SPEC §4 arrays)")
+    t = out.get("t")
+    if t is not None:
+        if t.ndim != 1 or t.size == 0:
+            raise ValueError(f"{what}: t must be a non-empty 1-D array, got shape {t.shape}")
+        for name, a in out.items():
+            if a.ndim == 0 or a.shape[0] != t.size:
+                raise ValueError(f"{what}: {name} has shape {a.shape}; expected {t.size} samples on axis 0 (len(t))")
+    for name in ("x_o", "x_o_des"):
+        if name in out and out[name].shape[1:] != (3,):
+            raise ValueError(f"{what}: {name} must be (N, 3) = (x, y, phi), got {out[name].shape}")
+    return out
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    """Angle difference wrapped to [−π, π)."""
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+def _tracking_error(a: dict[str, np.ndarray]) -> np.ndarray:
+    """``x_o − x_o^d`` in display units: (mm, mm, deg)."""
+    e = a["x_o"] - a["x_o_des"]
+    return np.column_stack([1e3 * e[:, 0], 1e3 * e[:, 1], np.degrees(_wrap(e[:, 2]))])
+
+
+def _pose_display(x: np.ndarray) -> np.ndarray:
+    """Pose in display units: (m, m, deg)."""
+    return np.column_stack([x[:, 0], x[:, 1], np.degrees(x[:, 2])])
+
+
+def _model_part(model: Mapping | None) -> Mapping | None:
+    """The plant's model ``M`` from ``{"plant": M, "nominal": M}``, or ``M`` itself."""
+    if model is None:
+        return None
+    if "arms" in model:
+        return model
+    if "plant" in model:
+        return model["plant"]
+    raise ValueError("model: expected model.json's {'plant': M, 'nominal': M} or one M with an 'arms' list")
+
+
+def _arm_joints(n_q: int, m_hint: int | None, model: Mapping | None) -> list[tuple[slice, tuple[bool, ...]]]:
+    """Per arm: its slice of the stacked joint vector and its passive flags."""
+    M = _model_part(model)
+    if M is not None:
+        out, start = [], 0
+        for arm in M["arms"]:
+            n = len(arm["lengths"])
+            passive = tuple(bool(p) for p in arm.get("passive", ())) or (False,) * n
+            if len(passive) != n:
+                raise ValueError(f"model: arm {len(out) + 1} has {n} links but {len(passive)} passive flags")
+            out.append((slice(start, start + n), passive))
+            start += n
+        if start != n_q:
+            raise ValueError(f"model: its arms have {start} joints in all, but the trajectory has n_q = {n_q}")
+        return out
+    m = m_hint if m_hint and n_q % m_hint == 0 else max(n_q // 3, 1)
+    n = n_q // m
+    return [(slice(i * n, (i + 1) * n), (False,) * n) for i in range(m)]
+
+
+def _n_arms(traj: Mapping) -> int | None:
+    for name, axis, per in (("h", 1, 1), ("h_oS", 1, 3)):
+        try:
+            a = np.asarray(traj[name])
+        except KeyError:
+            continue
+        if a.ndim > axis:
+            return a.shape[axis] // per
+    return None
+
+
+def _squeeze_series(h_oS: np.ndarray, what: str) -> list[tuple[str, np.ndarray]]:
+    """The squeeze curves to draw: ``λ_S = h_oS,1`` for two arms, every arm's ``h_oS,i`` otherwise."""
+    if h_oS.ndim != 2 or h_oS.shape[1] % 3 or h_oS.shape[1] < 3:
+        raise ValueError(f"{what}: h_oS must be (N, 3m), got shape {h_oS.shape}")
+    m = h_oS.shape[1] // 3
+    if m == 2:  # Âᵀ = [I; −I] ⇒ λ_S = ½(h_o1 − h_o2) = h_oS,1 (SPEC §2)
+        return [(r"$\lambda_S = h_{oS,1}$", h_oS[:, 0:3])]
+    return [(rf"$h_{{oS,{i + 1}}}$ (arm {i + 1})", h_oS[:, 3 * i : 3 * i + 3]) for i in range(m)]
+
+
+def _shared_legend(fig: Figure, ax) -> None:
+    """One legend for panels that share their curves, below the time axis."""
+    handles, labels = ax.get_legend_handles_labels()
+    ncol = min(len(labels), 4 if max(map(len, labels)) < 30 else 2)
+    fig.legend(handles, labels, loc="outside lower center", ncol=ncol)
+
+
+def _finish_time_axis(axes, t: np.ndarray) -> None:
+    axes[-1].set_xlabel("t (s)")
+    if t.size > 1 and t[-1] > t[0]:
+        axes[-1].set_xlim(t[0], t[-1])
+
+
+# --------------------------------------------------------------------------- one run
+
+
+def object_pose_figure(traj: Mapping, path: Path, *, title: str) -> Path:
+    """Object pose ``x_o, y_o, φ_o`` against the desired one, three stacked panels (paper figs. 2–5)."""
+    a = _arrays(traj, ("t", "x_o", "x_o_des"), "object_pose")
+    x, xd = _pose_display(a["x_o"]), _pose_display(a["x_o_des"])
+    with mpl.rc_context(_RC):
+        fig, axes = _new_figure((7.0, 7.0), 3)
+        for k, ax in enumerate(axes):
+            ax.plot(a["t"], xd[:, k], "k--", lw=1.1, label="desired")
+            ax.plot(a["t"], x[:, k], color="C0", label="actual")
+            ax.set_ylabel(_POSE_LABELS[k])
+        _shared_legend(fig, axes[0])
+        _finish_time_axis(axes, a["t"])
+        fig.suptitle(f"{title}: object pose")
+        return _save(fig, path)
+
+
+def tracking_error_figure(traj: Mapping, path: Path, *, title: str) -> Path:
+    """Tracking error ``x_o − x_o^d``: positions (mm) above, orientation (deg) below."""
+    a = _arrays(traj, ("t", "x_o", "x_o_des"), "tracking_error")
+    e = _tracking_error(a)
+    with mpl.rc_context(_RC):
+        fig, axes = _new_figure((7.0, 5.5), 2)
+        axes[0].plot(a["t"], e[:, 0], color="C0", label=r"$x_o - x_o^d$")
+        axes[0].plot(a["t"], e[:, 1], color="C1", label=r"$y_o - y_o^d$")
+        axes[0].set_ylabel("position error (mm)")
+        axes[1].plot(a["t"], e[:, 2], color="C2", label=r"$\phi_o - \phi_o^d$")
+        axes[1].set_ylabel("orientation error (deg)")
+        for ax in axes:
+            ax.axhline(0.0, color="0.5", lw=0.8)
+            ax.legend(loc="best")
+        _finish_time_axis(axes, a["t"])
+        fig.suptitle(f"{title}: tracking error")
+        return _save(fig, path)
+
+
+def _torque_inputs(traj: Mapping, model: Mapping | None, what: str):
+    a = _arrays(traj, ("t", "tau", "tau_d"), what)
+    tau, tau_d = a["tau"], a["tau_d"]
+    if tau.ndim != 2 or tau_d.shape != tau.shape:
+        raise ValueError(f"{what}: tau and tau_d must both be (N, n_q), got {tau.shape} and {tau_d.shape}")
+    return a, _arm_joints(tau.shape[1], _n_arms(traj), model)
+
+
+def joint_torques_figure(traj: Mapping, path: Path, *, title: str, model: Mapping | None = None) -> Path:
+    """Commanded torques ``τ`` (solid, held between samples) and disturbances ``τ_d``
+    (thin dashed, same colour), one panel per arm. Passive joints (from the model's
+    ``passive`` flags) are marked in the legend; their ``τ`` is zero."""
+    a, arms = _torque_inputs(traj, model, "joint_torques")
+    tau, tau_d = a["tau"], a["tau_d"]
+    with mpl.rc_context(_RC):
+        fig, axes = _new_figure((7.5, 2.6 * len(arms) + 0.6), len(arms))
+        for i, (ax, (sl, passive)) in enumerate(zip(axes, arms)):
+            for j, col in enumerate(range(sl.start, sl.stop)):
+                c = f"C{j % 10}"
+                tag = " (passive)" if passive[j] else ""
+                ax.plot(a["t"], tau[:, col], color=c, drawstyle="steps-post", label=rf"$\tau_{{{j + 1}}}${tag}")
+                ax.plot(a["t"], tau_d[:, col], color=c, ls="--", lw=0.8, label=rf"$\tau_{{d,{j + 1}}}$")
+            ax.set_ylabel("torque (N m)")
+            ax.set_title(f"arm {i + 1}")
+            ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+        _finish_time_axis(axes, a["t"])
+        fig.suptitle(f"{title}: joint torques (solid) and disturbances (dashed)")
+        return _save(fig, path)
+
+
+def squeeze_force_figure(traj: Mapping, path: Path, *, title: str) -> Path:
+    """Squeeze wrench components (force x, y in N; moment in N m), paper fig. 6.
+
+    Two arms: ``λ_S = ½(h_o1 − h_o2)``, which equals arm 1's ``h_oS`` (arm 2's is its
+    negative). More arms: each arm's ``h_oS,i``.
+    """
+    a = _arrays(traj, ("t", "h_oS"), "squeeze_force")
+    series = _squeeze_series(a["h_oS"], "squeeze_force")
+    with mpl.rc_context(_RC):
+        fig, axes = _new_figure((7.0, 7.0), 3)
+        for k, ax in enumerate(axes):
+            ax.axhline(0.0, color="0.5", lw=0.8)
+            for i, (label, s) in enumerate(series):
+                ax.plot(a["t"], s[:, k], color=f"C{i % 10}", label=label)
+            ax.set_ylabel(_WRENCH_LABELS[k])
+            ax.set_title(_WRENCH_NAMES[k], loc="left")
+        _shared_legend(fig, axes[0])
+        _finish_time_axis(axes, a["t"])
+        fig.suptitle(f"{title}: squeeze force")
+        return _save(fig, path)
+
+
+def write_run_figures(traj: Mapping, out_dir: Path, *, title: str, model: Mapping | None = None) -> list[Path]:
+    """Write the four figures of one run (:data:`FIGURE_NAMES`) into ``out_dir``.
+
+    ``model`` (model.json's dict) splits the joints per arm and marks passive joints
+    in ``joint_torques.png``; without it each arm is assumed to have n_q / m joints.
+    """
+    out_dir = Path(out_dir)
+    # check every input before the first file is written
+    _arrays(traj, ("t", "x_o", "x_o_des"), "write_run_figures")
+    _torque_inputs(traj, model, "write_run_figures")
+    _squeeze_series(_arrays(traj, ("t", "h_oS"), "write_run_figures")["h_oS"], "write_run_figures")
+    return [
+        object_pose_figure(traj, out_dir / FIGURE_NAMES[0], title=title),
+        tracking_error_figure(traj, out_dir / FIGURE_NAMES[1], title=title),
+        joint_torques_figure(traj, out_dir / FIGURE_NAMES[2], title=title, model=model),
+        squeeze_force_figure(traj, out_dir / FIGURE_NAMES[3], title=title),
+    ]
+
+
+# --------------------------------------------------------------------------- several runs
+
+
+def squeeze_comparison_figure(with_control: Mapping, without_control: Mapping, path: Path, *, title: str) -> Path:
+    """Paper fig. 6: squeeze components with squeeze control (solid) and without (dashed)."""
+    a_on = _arrays(with_control, ("t", "h_oS"), "squeeze_comparison (with control)")
+    a_off = _arrays(without_control, ("t", "h_oS"), "squeeze_comparison (without control)")
+    on = _squeeze_series(a_on["h_oS"], "squeeze_comparison (with control)")
+    off = _squeeze_series(a_off["h_oS"], "squeeze_comparison (without control)")
+    if len(on) != len(off):
+        raise ValueError(
+            f"squeeze_comparison: the runs hold different numbers of arms "
+            f"({a_on['h_oS'].shape[1] // 3} and {a_off['h_oS'].shape[1] // 3})"
+        )
+    with mpl.rc_context(_RC):
+        fig, axes = _new_figure((7.0, 7.0), 3)
+        for k, ax in enumerate(axes):
+            ax.axhline(0.0, color="0.5", lw=0.8)
+            for i, ((label, s_on), (_, s_off)) in enumerate(zip(on, off)):
+                c = f"C{i % 10}"
+                ax.plot(a_on["t"], s_on[:, k], color=c, label=f"{label}, with squeeze control")
+                ax.plot(a_off["t"], s_off[:, k], color=c, ls="--", lw=1.1, label=f"{label}, without squeeze control")
+            ax.set_ylabel(_WRENCH_LABELS[k])
+            ax.set_title(_WRENCH_NAMES[k], loc="left")
+        _shared_legend(fig, axes[0])
+        t_all = np.concatenate([a_on["t"], a_off["t"]])
+        axes[-1].set_xlabel("t (s)")
+        if t_all.max() > t_all.min():
+            axes[-1].set_xlim(t_all.min(), t_all.max())
+        fig.suptitle(f"{title}: squeeze force")
+        return _save(fig, path)
+
+
+def comparison_figure(
+    runs: Mapping[str, Mapping], path: Path, *, quantity: str = "tracking_error", title: str | None = None
+) -> Path:
+    """Overlay several runs (legend = run name), three stacked panels.
+
+    ``quantity``: ``"tracking_error"`` (x, y errors in mm, φ error in deg),
+    ``"object_pose"`` (x, y in m, φ in deg, with the first run's desired pose dashed)
+    or ``"squeeze_force"`` (arm 1's ``h_oS``: force x, y in N, moment in N m).
+    """
+    if quantity not in COMPARISON_QUANTITIES:
+        raise ValueError(f"comparison_figure: quantity must be one of {COMPARISON_QUANTITIES}, got {quantity!r}")
+    if not runs:
+        raise ValueError("comparison_figure: no runs given")
+    names = {"tracking_error": ("t", "x_o", "x_o_des"), "object_pose": ("t", "x_o", "x_o_des"),
+             "squeeze_force": ("t", "h_oS")}[quantity]
+    data = {name: _arrays(run, names, f"comparison_figure, run {name!r}") for name, run in runs.items()}
+    labels = {"tracking_error": _ERROR_LABELS, "object_pose": _POSE_LABELS, "squeeze_force": _WRENCH_LABELS}[quantity]
+    heading = {"tracking_error": "tracking error", "object_pose": "object pose",
+               "squeeze_force": "squeeze force (arm 1)"}[quantity]
+
+    def series(a: dict[str, np.ndarray]) -> np.ndarray:
+        if quantity == "tracking_error":
+            return _tracking_error(a)
+        if quantity == "object_pose":
+            return _pose_display(a["x_o"])
+        return _squeeze_series(a["h_oS"], "comparison_figure")[0][1]
+
+    with mpl.rc_context(_RC):
+        fig, axes = _new_figure((7.5, 7.0), 3)
+        if quantity == "object_pose":
+            first = next(iter(data.values()))
+            xd = _pose_display(first["x_o_des"])
+            for k, ax in enumerate(axes):
+                ax.plot(first["t"], xd[:, k], "k--", lw=1.1, label="desired")
+        else:
+            for ax in axes:
+                ax.axhline(0.0, color="0.5", lw=0.8)
+        for i, (name, a) in enumerate(data.items()):
+            s = series(a)
+            for k, ax in enumerate(axes):
+                ax.plot(a["t"], s[:, k], color=f"C{i % 10}", label=name)
+        for k, ax in enumerate(axes):
+            ax.set_ylabel(labels[k])
+        _shared_legend(fig, axes[0])
+        t_all = np.concatenate([a["t"] for a in data.values()])
+        axes[-1].set_xlabel("t (s)")
+        if t_all.max() > t_all.min():
+            axes[-1].set_xlim(t_all.min(), t_all.max())
+        fig.suptitle(f"{title}: {heading}" if title else f"comparison: {heading}")
+        return _save(fig, path)
