@@ -10,7 +10,7 @@ import numpy as np
 
 from coopmanip.controllers.cooperative import ControlOutput, CooperativeController, Measurement
 from coopmanip.kernels.chain import make_work
-from coopmanip.kernels.control import control_step
+from coopmanip.kernels.control import control_scratch_size, control_step
 from coopmanip.kernels.pack import pack_controller, pack_system
 
 __all__ = ["CompiledController"]
@@ -30,6 +30,7 @@ class CompiledController:
         m = controller.system.m
         self._m = m
         self._work = make_work(m)
+        self._scratch = np.zeros(control_scratch_size(m))
         self._k = len(controller.initial_integral())
 
     def initial_integral(self) -> np.ndarray:
@@ -43,7 +44,8 @@ class CompiledController:
             integral = np.zeros(1)
         ok = control_step(self._P, self._m, self._ci, self._cf, self._Xb, float(meas.t),
                           np.ascontiguousarray(meas.q, float), np.ascontiguousarray(meas.dq, float),
-                          np.ascontiguousarray(np.ravel(meas.h), float), integral, self._work, tau, x, v, lam)
+                          np.ascontiguousarray(np.ravel(meas.h), float), integral, self._work, self._scratch,
+                          tau, x, v, lam)
         if not ok:
             raise ValueError(f"t = {meas.t:.4f} s: the measured pose is out of reach of the nominal model")
         return ControlOutput(tau, integral[: self._k], x, v, lam[: self._k])

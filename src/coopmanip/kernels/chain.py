@@ -7,8 +7,14 @@ agree to round-off.
 
 A system is packed into one float vector ``P`` (see :mod:`coopmanip.kernels.pack`):
 per arm ``ARM_STRIDE`` values (base, lengths, COM distances, masses, inertias,
-viscous and Coulomb friction, grasp, lever products ``H``), then the Coulomb
-velocity, object mass and inertia, and gravity.
+viscous and Coulomb friction, grasp, lever products ``H``, cos β and sin β of the
+grasp), then the Coulomb velocity, object mass and inertia, and gravity.
+
+Speed comes from geometry rather than trigonometry: with the object pose known,
+each arm's link directions follow from the closed-form 3R inverse kinematics as
+cosines and sines directly (one square root per arm, one sine/cosine pair for the
+object), and joint angles are only formed (two arctangents per arm) where they
+are recorded.
 """
 
 from __future__ import annotations
@@ -16,8 +22,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-ARM_STRIDE = 33
-O_BASE, O_LEN, O_COM, O_MASS, O_INERTIA, O_VISC, O_COUL, O_GRASP, O_H = 0, 3, 6, 9, 12, 15, 18, 21, 24
+ARM_STRIDE = 35
+O_BASE, O_LEN, O_COM, O_MASS, O_INERTIA, O_VISC, O_COUL, O_GRASP, O_H, O_GRASP_CS = 0, 3, 6, 9, 12, 15, 18, 21, 24, 33
 TWO_PI = 2.0 * np.pi
 
 STATUS_OK, STATUS_UNREACHABLE, STATUS_NONFINITE, STATUS_SPEED = 0, 1, 2, 3
@@ -82,35 +88,6 @@ def inv3(A, out):
 
 
 @njit(cache=True)
-def ik3(P, i, pose0, pose1, pose2, q_near, q_out, o):
-    """Inverse kinematics of arm ``i`` for a tip pose, branch nearest ``q_near[o:o+3]``."""
-    a = ARM_STRIDE * i
-    bx, by, bt = P[a + O_BASE], P[a + O_BASE + 1], P[a + O_BASE + 2]
-    l1, l2, l3 = P[a + O_LEN], P[a + O_LEN + 1], P[a + O_LEN + 2]
-    wx = pose0 - l3 * np.cos(pose2) - bx
-    wy = pose1 - l3 * np.sin(pose2) - by
-    c2 = (wx * wx + wy * wy - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
-    if abs(c2) > 1.0:
-        return False
-    s2 = np.sqrt(max(0.0, 1.0 - c2 * c2))
-    best = 1e300
-    for sign in (1.0, -1.0):
-        q2 = np.arctan2(sign * s2, c2)
-        q1 = np.arctan2(wy, wx) - np.arctan2(l2 * np.sin(q2), l1 + l2 * np.cos(q2)) - bt
-        q3 = pose2 - bt - q1 - q2
-        d1 = wrap(q1 - q_near[o])
-        d2 = wrap(q2 - q_near[o + 1])
-        d3 = wrap(q3 - q_near[o + 2])
-        dist = d1 * d1 + d2 * d2 + d3 * d3
-        if dist < best:
-            best = dist
-            q_out[o] = q_near[o] + d1
-            q_out[o + 1] = q_near[o + 1] + d2
-            q_out[o + 2] = q_near[o + 2] + d3
-    return True
-
-
-@njit(cache=True)
 def tip_pose3(P, i, q, o, out):
     a = ARM_STRIDE * i
     phi = P[a + O_BASE + 2]
@@ -138,33 +115,23 @@ def tip_jacobian3(P, i, q, o, Jt):
 
 
 @njit(cache=True)
-def arm_terms(P, i, q, dq, o, Jt, Jtd, M, C, gvec, grav_x, grav_y, T):
-    """Tip Jacobian, its derivative, ``M``, Christoffel ``C`` and ``g`` of arm ``i`` (module docstring of arm.py).
+def arm_terms(P, i, dq, o, T, Jt, Jtd, M, C, gvec, grav_x, grav_y):
+    """``J̇_tip``, ``M``, Christoffel ``C`` and ``g`` of arm ``i`` (module docstring of arm.py).
 
-    ``T`` (3 × 3) is scratch for the cosines, sines and absolute rates of the links.
+    ``T`` holds the cosines (row 0) and sines (row 1) of the absolute link angles;
+    row 2 receives the absolute link rates. ``Jt`` must already hold the tip Jacobian.
     """
     a = ARM_STRIDE * i
-    acc_phi = P[a + O_BASE + 2]
     acc_w = 0.0
     for k in range(3):
-        acc_phi += q[o + k]
         acc_w += dq[o + k]
-        T[0, k] = np.cos(acc_phi)
-        T[1, k] = np.sin(acc_phi)
         T[2, k] = acc_w
-    # tip Jacobian and derivative: column j sums the levers of links k ≥ j
-    sx = 0.0
-    sy = 0.0
     dx = 0.0
     dy = 0.0
     for k in range(2, -1, -1):
         lk = P[a + O_LEN + k]
-        c, s = T[0, k], T[1, k]
-        sx -= lk * s
-        sy += lk * c
-        dx -= lk * c * T[2, k]
-        dy -= lk * s * T[2, k]
-        Jt[0, k], Jt[1, k], Jt[2, k] = sx, sy, 1.0
+        dx -= lk * T[0, k] * T[2, k]
+        dy -= lk * T[1, k] * T[2, k]
         Jtd[0, k], Jtd[1, k], Jtd[2, k] = dx, dy, 0.0
     # N_ab = H_ab cos(φa − φb) + δ_ab I_a ; N'_ab = H_ab sin(φa − φb) ω_b ; M = Tᵀ N T, C = Tᵀ N' T
     for p in range(3):
@@ -192,6 +159,48 @@ def arm_terms(P, i, q, dq, o, Jt, Jtd, M, C, gvec, grav_x, grav_y, T):
         tail_mass += P[a + O_MASS + k]
         acc -= Wk * (-T[1, k] * grav_x + T[0, k] * grav_y)
         gvec[k] = acc
+
+
+@njit(cache=True)
+def link_directions(P, i, c0, s0, x0, x1, x2, q_near, o, T, q_out, with_q):
+    """Closed-form 3R inverse kinematics for the grasp of arm ``i`` at object pose ``x``.
+
+    Fills ``T[0:2]`` with the cosines and sines of the absolute link angles, the
+    elbow branch being the one of ``q_near`` (sign of sin q2, kept by continuity);
+    with ``with_q`` also the joint angles, each in the revolution of ``q_near``.
+    Returns False if the wrist point is out of reach.
+    """
+    a = ARM_STRIDE * i
+    rx, ry = P[a + O_GRASP], P[a + O_GRASP + 1]
+    cb, sb = P[a + O_GRASP_CS], P[a + O_GRASP_CS + 1]
+    l1, l2, l3 = P[a + O_LEN], P[a + O_LEN + 1], P[a + O_LEN + 2]
+    c3 = c0 * cb - s0 * sb
+    s3 = s0 * cb + c0 * sb
+    wx = x0 + c0 * rx - s0 * ry - l3 * c3 - P[a + O_BASE]
+    wy = x1 + s0 * rx + c0 * ry - l3 * s3 - P[a + O_BASE + 1]
+    r2 = wx * wx + wy * wy
+    c2 = (r2 - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
+    if not abs(c2) <= 1.0 or r2 == 0.0:
+        return False
+    s2 = np.sqrt(1.0 - c2 * c2)
+    if wrap(q_near[o + 1]) < 0.0:
+        s2 = -s2
+    k1 = l1 + l2 * c2
+    k2 = l2 * s2
+    c1 = (wx * k1 + wy * k2) / r2
+    s1 = (wy * k1 - wx * k2) / r2
+    T[0, 0], T[1, 0] = c1, s1
+    T[0, 1], T[1, 1] = c1 * c2 - s1 * s2, s1 * c2 + c1 * s2
+    T[0, 2], T[1, 2] = c3, s3
+    if with_q:
+        bt = P[a + O_BASE + 2]
+        q1 = np.arctan2(s1, c1) - bt
+        q2 = np.arctan2(s2, c2)
+        q3 = x2 + P[a + O_GRASP + 2] - bt - q1 - q2
+        q_out[o] = q_near[o] + wrap(q1 - q_near[o])
+        q_out[o + 1] = q_near[o + 1] + wrap(q2 - q_near[o + 1])
+        q_out[o + 2] = q_near[o + 2] + wrap(q3 - q_near[o + 2])
+    return True
 
 
 @njit(cache=True)
@@ -226,22 +235,31 @@ def make_work(m):
 
 
 @njit(cache=True)
-def chain_state(P, m, x, v, q_near, W):
+def chain_state(P, m, x, v, q_near, W, with_q=True):
     """Joint state holding the object at ``(x, v)`` (eq. 1) and every arm's terms.
 
-    Fills the work arrays; returns False if a grasp is out of reach or an arm is singular.
+    Fills the work arrays (joint angles only ``with_q``); returns False if a grasp
+    is out of reach or an arm is singular.
     """
-    q, dq, Jt, Jtd, Mi, Ci, gi, Jti, lev = W[0], W[1], W[2], W[3], W[4], W[5], W[6], W[7], W[8]
+    q, dq, Jt, Jtd, Mi, Ci, gi, Jti, lev, T = W[0], W[1], W[2], W[3], W[4], W[5], W[6], W[7], W[8], W[13]
     g0 = ARM_STRIDE * m
     grav_x, grav_y = P[g0 + 3], P[g0 + 4]
+    c0, s0 = np.cos(x[2]), np.sin(x[2])
     for i in range(m):
         a = ARM_STRIDE * i
-        rx, ry = grasp_lever(P, i, x[2])
+        rx, ry = P[a + O_GRASP], P[a + O_GRASP + 1]
+        rx, ry = c0 * rx - s0 * ry, s0 * rx + c0 * ry
         lev[i, 0], lev[i, 1] = rx, ry
-        ok = ik3(P, i, x[0] + rx, x[1] + ry, x[2] + P[a + O_GRASP + 2], q_near, q, 3 * i)
-        if not ok:
+        if not link_directions(P, i, c0, s0, x[0], x[1], x[2], q_near, 3 * i, T, q, with_q):
             return False
-        tip_jacobian3(P, i, q, 3 * i, Jt[i])
+        # tip Jacobian: column j sums the levers of links k ≥ j
+        sx = 0.0
+        sy = 0.0
+        for k in range(2, -1, -1):
+            lk = P[a + O_LEN + k]
+            sx -= lk * T[1, k]
+            sy += lk * T[0, k]
+            Jt[i, 0, k], Jt[i, 1, k], Jt[i, 2, k] = sx, sy, 1.0
         det = inv3(Jt[i], Jti[i])
         if not np.isfinite(det) or abs(det) < 1e-12:
             return False
@@ -249,7 +267,7 @@ def chain_state(P, m, x, v, q_near, W):
         u0, u1, u2 = v[0] - ry * v[2], v[1] + rx * v[2], v[2]
         for r in range(3):
             dq[3 * i + r] = Jti[i, r, 0] * u0 + Jti[i, r, 1] * u1 + Jti[i, r, 2] * u2
-        arm_terms(P, i, q, dq, 3 * i, Jt[i], Jtd[i], Mi[i], Ci[i], gi[i], grav_x, grav_y, W[13])
+        arm_terms(P, i, dq, 3 * i, T, Jt[i], Jtd[i], Mi[i], Ci[i], gi[i], grav_x, grav_y)
     return True
 
 

@@ -63,16 +63,14 @@ def quintic(cf, t, xd, dxd, ddxd):
 
 
 @njit(cache=True)
-def object_from_encoders(P, q, dq, x, v):
-    """Object pose and velocity from arm 1's encoders (forward kinematics)."""
-    tip = np.empty(3)
+def object_from_encoders(P, q, dq, x, v, tip, Jt, vt):
+    """Object pose and velocity from arm 1's encoders (forward kinematics); ``tip, Jt, vt`` are scratch."""
     tip_pose3(P, 0, q, 0, tip)
     phi = wrap(tip[2] - P[O_GRASP + 2])
     rx, ry = grasp_lever(P, 0, phi)
     x[0], x[1], x[2] = tip[0] - rx, tip[1] - ry, phi
-    Jt = np.empty((3, 3))
     tip_jacobian3(P, 0, q, 0, Jt)
-    vt = np.zeros(3)
+    vt[:] = 0.0
     for r in range(3):
         for c in range(3):
             vt[r] += Jt[r, c] * dq[c]
@@ -80,22 +78,20 @@ def object_from_encoders(P, q, dq, x, v):
 
 
 @njit(cache=True)
-def lpv_input(ci, Xb, e, de, u):
-    """``u = −B2ᵀ X⁻¹(ρ) x̃`` with ``X(ρ) = Σ_j f_j(ρ) X_j``, ``ρ = e`` (paper §6.1)."""
+def lpv_input(ci, Xb, e, de, u, f, X, y):
+    """``u = −B2ᵀ X⁻¹(ρ) x̃`` with ``X(ρ) = Σ_j f_j(ρ) X_j``, ``ρ = e`` (paper §6.1); ``f, X, y`` are scratch."""
     nb = Xb.shape[0]
-    f = np.empty(nb)
     basis = ci[CI_BASIS]
     f[0] = 1.0
     if basis == BASIS_PAPER:
         f[1], f[2], f[3] = e[0], e[1], np.cos(e[2])
     elif basis == BASIS_AFFINE:
         f[1], f[2], f[3] = e[0], e[1], e[2]
-    X = np.zeros((6, 6))
+    X[:] = 0.0
     for j in range(nb):
         for r in range(6):
             for c in range(6):
                 X[r, c] += f[j] * Xb[j, r, c]
-    y = np.empty(6)
     y[:3] = de
     y[3:] = e
     if not solve_inplace(X, y, 6):
@@ -106,32 +102,100 @@ def lpv_input(ci, Xb, e, de, u):
 
 
 @njit(cache=True)
-def control_step(Pn, m, ci, cf, Xb, t, q_meas, dq_meas, h_meas, integral, W, tau_out, x, v, lam_out):
+def control_scratch_size(m):
+    """Length of the float scratch buffer :func:`control_step` carves its work arrays from."""
+    nq, ns = 3 * m, 3 * (m - 1)
+    return 9 * (3 * m + 8) + 3 * 16 + 2 * nq + 6 + 36 + 6 + (3 + nq) * (nq + 1) + (3 + nq) ** 2 + 2 * ns * ns + 2 * ns \
+        + nq * ns + nq + 16
+
+
+@njit(cache=True, inline="always")
+def _carve(Z, off, n):
+    return Z[off : off + n], off + n
+
+
+@njit(cache=True)
+def control_step(Pn, m, ci, cf, Xb, t, q_meas, dq_meas, h_meas, integral, W, Z, tau_out, x, v, lam_out):
     """One control instant of :class:`coopmanip.controllers.cooperative.CooperativeController`.
 
     Writes the torques, the estimated object state and the measured controlled squeeze;
-    updates ``integral`` in place. Returns False if the measured pose is out of reach.
+    updates ``integral`` in place. ``Z`` is a float scratch buffer of
+    :func:`control_scratch_size` (no allocation per step). Returns False if the
+    measured pose is out of reach.
     """
     nq = 3 * m
-    object_from_encoders(Pn, q_meas, dq_meas, x, v)
-    if not chain_state(Pn, m, x, v, q_meas, W):
+    ns = 3 * (m - 1)
+    o = 0
+    a, o = _carve(Z, o, 9 * m)
+    Bq = a.reshape((m, 3, 3))
+    a, o = _carve(Z, o, 9 * m)
+    Bqd = a.reshape((m, 3, 3))
+    a, o = _carve(Z, o, 9 * m)
+    G = a.reshape((m, 3, 3))
+    a, o = _carve(Z, o, 9)
+    Mbar = a.reshape((3, 3))
+    a, o = _carve(Z, o, 9)
+    Cbar = a.reshape((3, 3))
+    a, o = _carve(Z, o, 9)
+    Jo = a.reshape((3, 3))
+    a, o = _carve(Z, o, 9)
+    tmp = a.reshape((3, 3))
+    a, o = _carve(Z, o, 9)
+    tmp2 = a.reshape((3, 3))
+    a, o = _carve(Z, o, 9)
+    BtM = a.reshape((3, 3))
+    a, o = _carve(Z, o, 9)
+    Joinv = a.reshape((3, 3))
+    a, o = _carve(Z, o, 9)
+    Jt0 = a.reshape((3, 3))
+    gbar, o = _carve(Z, o, 3)
+    t3, o = _carve(Z, o, 3)
+    xd, o = _carve(Z, o, 3)
+    dxd, o = _carve(Z, o, 3)
+    ddxd, o = _carve(Z, o, 3)
+    ddxc, o = _carve(Z, o, 3)
+    s, o = _carve(Z, o, 3)
+    u, o = _carve(Z, o, 3)
+    rv, o = _carve(Z, o, 3)
+    tv1, o = _carve(Z, o, 3)
+    qdd, o = _carve(Z, o, 3)
+    e, o = _carve(Z, o, 3)
+    de, o = _carve(Z, o, 3)
+    mean, o = _carve(Z, o, 3)
+    tip, o = _carve(Z, o, 3)
+    vt, o = _carve(Z, o, 3)
+    hoM, o = _carve(Z, o, nq)
+    ho, o = _carve(Z, o, nq)
+    fb, o = _carve(Z, o, 6)
+    a, o = _carve(Z, o, 36)
+    X6 = a.reshape((6, 6))
+    y6, o = _carve(Z, o, 6)
+    nr = 3 + nq
+    a, o = _carve(Z, o, nr * nq)
+    L = a.reshape((nr, nq))
+    rhs, o = _carve(Z, o, nr)
+    a, o = _carve(Z, o, nr * nr)
+    LLt = a.reshape((nr, nr))
+    a, o = _carve(Z, o, ns * ns)
+    AA = a.reshape((ns, ns))
+    a, o = _carve(Z, o, ns * ns)
+    Dn = a.reshape((ns, ns))
+    lam, o = _carve(Z, o, ns)
+    lamS, o = _carve(Z, o, ns)
+    a, o = _carve(Z, o, nq * ns)
+    DtAt = a.reshape((nq, ns))
+    rn, o = _carve(Z, o, nq)
+    object_from_encoders(Pn, q_meas, dq_meas, x, v, tip, Jt0, vt)
+    if not chain_state(Pn, m, x, v, q_meas, W, False):
         return False
     q, dq, Jt, Jtd, Mi, Ci, gi, Jti, lev = W[0], W[1], W[2], W[3], W[4], W[5], W[6], W[7], W[8]
     g0 = ARM_STRIDE * m
     mo, Io, gx, gy = Pn[g0 + 1], Pn[g0 + 2], Pn[g0 + 3], Pn[g0 + 4]
     # B_q,i = J_tip⁻¹ J_oi ; Ḃ_q,i = J_tip⁻¹ (J̇_oi − J̇_tip B_q,i)      (eq. 1)
-    Bq = np.empty((m, 3, 3))
-    Bqd = np.empty((m, 3, 3))
-    Mbar = np.zeros((3, 3))
-    Cbar = np.zeros((3, 3))
-    gbar = np.empty(3)
+    Mbar[:] = 0.0
+    Cbar[:] = 0.0
     Mbar[0, 0], Mbar[1, 1], Mbar[2, 2] = mo, mo, Io
     gbar[0], gbar[1], gbar[2] = -mo * gx, -mo * gy, 0.0
-    Jo = np.empty((3, 3))
-    tmp = np.empty((3, 3))
-    tmp2 = np.empty((3, 3))
-    BtM = np.empty((3, 3))
-    t3 = np.empty(3)
     for i in range(m):
         rx, ry = lev[i, 0], lev[i, 1]
         Jo[0, 0], Jo[0, 1], Jo[0, 2] = 1.0, 0.0, -ry
@@ -161,13 +225,12 @@ def control_step(Pn, m, ci, cf, Xb, t, q_meas, dq_meas, h_meas, integral, W, tau
         for r in range(3):
             gbar[r] += t3[r]
     # reference and errors (eq. 21)
-    xd, dxd, ddxd = np.empty(3), np.empty(3), np.empty(3)
     quintic(cf, t, xd, dxd, ddxd)
-    e = x - xd
-    de = v - dxd
+    for k in range(3):
+        e[k] = x[k] - xd[k]
+        de[k] = v[k] - dxd[k]
     # position law → commanded object acceleration
     law = ci[CI_LAW]
-    ddxc = np.empty(3)
     if law == LAW_COMPUTED_TORQUE:
         for k in range(3):
             ddxc[k] = ddxd[k] - cf[CF_KD + k] * de[k] - cf[CF_KP + k] * e[k]
@@ -177,40 +240,33 @@ def control_step(Pn, m, ci, cf, Xb, t, q_meas, dq_meas, h_meas, integral, W, tau
         Ri = cf[CF_RINV : CF_RINV + 9].reshape((3, 3))
         T11 = tmp
         inv3(T11i, T11)
-        s = np.empty(3)
-        u = np.empty(3)
-        r = np.empty(3)
         mv(T11, de, s)
         mv(T12, e, t3)
         for k in range(3):
             s[k] += t3[k]  # s = T11 ė + T12 e
         mv(Ri, s, u)
-        mv(Cbar, s, r)
+        mv(Cbar, s, rv)
         for k in range(3):
             u[k] = -u[k]  # u = −R⁻¹ s (eq. 28)
-            r[k] -= u[k]
-        solve_inplace(Mbar.copy(), r, 3)  # r ← M̄⁻¹ (C̄ s − u)
+            rv[k] -= u[k]
+        BtM[:] = Mbar
+        solve_inplace(BtM, rv, 3)  # r ← M̄⁻¹ (C̄ s − u)
         mv(T12, de, t3)
         for k in range(3):
-            t3[k] += r[k]
-        mv(T11i, t3, r)
+            t3[k] += rv[k]
+        mv(T11i, t3, rv)
         for k in range(3):
-            ddxc[k] = ddxd[k] - r[k]  # eq. (25)
+            ddxc[k] = ddxd[k] - rv[k]  # eq. (25)
     else:
-        u = np.empty(3)
-        if not lpv_input(ci, Xb, e, de, u):
+        if not lpv_input(ci, Xb, e, de, u, fb, X6, y6):
             return False
-        r = np.empty(3)
-        mv(Cbar, de, r)
-        solve_inplace(Mbar.copy(), r, 3)
+        mv(Cbar, de, rv)
+        BtM[:] = Mbar
+        solve_inplace(BtM, rv, 3)
         for k in range(3):
-            ddxc[k] = ddxd[k] + u[k] - r[k]
+            ddxc[k] = ddxd[k] + u[k] - rv[k]
     # full inverse dynamics τ_v at θ̈_c = B ẍ_c + Ḃ ẋ_o (SPEC §2), and G_i = J_tipᵀ J_oi⁻ᵀ
-    tv1 = np.empty(3)
     tv1[0], tv1[1], tv1[2] = mo * ddxc[0] - mo * gx, mo * ddxc[1] - mo * gy, Io * ddxc[2]
-    G = np.empty((m, 3, 3))
-    Joinv = np.empty((3, 3))
-    qdd = np.empty(3)
     for i in range(m):
         mv(Bq[i], ddxc, qdd)
         mv(Bqd[i], v, t3)
@@ -230,14 +286,12 @@ def control_step(Pn, m, ci, cf, Xb, t, q_meas, dq_meas, h_meas, integral, W, tau
     # motion force h_oM: eq. (6) or, with passive joints, eq. (11)
     n_ctrl, n_unc, n_pas = ci[CI_NC], ci[CI_NU], ci[CI_NP]
     pas = ci[CI_LISTS + n_ctrl + n_unc : CI_LISTS + n_ctrl + n_unc + n_pas]
-    hoM = np.empty(nq)
     if n_pas == 0:
         for i in range(m):
             hoM[3 * i : 3 * i + 3] = tv1 / m
     else:
         nr = 3 + n_pas
-        L = np.zeros((nr, nq))
-        rhs = np.empty(nr)
+        L[:] = 0.0
         for i in range(m):
             for k in range(3):
                 L[k, 3 * i + k] = 1.0
@@ -248,7 +302,6 @@ def control_step(Pn, m, ci, cf, Xb, t, q_meas, dq_meas, h_meas, integral, W, tau
             for c in range(3):
                 L[3 + p, 3 * i + c] = -G[i, k, c]
             rhs[3 + p] = tau_out[j]
-        LLt = np.zeros((nr, nr))
         for r_ in range(nr):
             for c in range(nr):
                 acc = 0.0
@@ -267,20 +320,17 @@ def control_step(Pn, m, ci, cf, Xb, t, q_meas, dq_meas, h_meas, integral, W, tau
             tau_out[3 * i + r_] += G[i, r_, 0] * hoM[3 * i] + G[i, r_, 1] * hoM[3 * i + 1] + G[i, r_, 2] * hoM[3 * i + 2]
     # squeeze-force integral law (eqs. 13, 15, 16)
     if ci[CI_SQ] == 1:
-        ns = 3 * (m - 1)
         ctrl = ci[CI_LISTS : CI_LISTS + n_ctrl]
         unc = ci[CI_LISTS + n_ctrl : CI_LISTS + n_ctrl + n_unc]
         # measured λ_S from the wrench sensors: h_o,i = J_oiᵀ h_i, h_oS = h_o − mean, λ = (ÂÂᵀ)⁻¹Â h_oS
-        ho = np.empty(nq)
-        mean = np.zeros(3)
+        mean[:] = 0.0
         for i in range(m):
             rx, ry = lev[i, 0], lev[i, 1]
             h0, h1, h2 = h_meas[3 * i], h_meas[3 * i + 1], h_meas[3 * i + 2]
             ho[3 * i], ho[3 * i + 1], ho[3 * i + 2] = h0, h1, -ry * h0 + rx * h1 + h2
             for k in range(3):
                 mean[k] += ho[3 * i + k] / m
-        AA = np.zeros((ns, ns))
-        lam = np.empty(ns)
+        AA[:] = 0.0
         for j in range(m - 1):
             for k in range(3):
                 lam[3 * j + k] = ho[3 * j + k] - ho[3 * (j + 1) + k]  # Â h_oS (the mean cancels)
@@ -292,13 +342,13 @@ def control_step(Pn, m, ci, cf, Xb, t, q_meas, dq_meas, h_meas, integral, W, tau
         solve_inplace(AA, lam, ns)
         gain = cf[CF_SQ : CF_SQ + n_ctrl]
         des = cf[CF_SQ + n_ctrl : CF_SQ + 2 * n_ctrl]
-        lamS = np.zeros(ns)
+        lamS[:] = 0.0
         for c in range(n_ctrl):
             lam_out[c] = lam[ctrl[c]]
             lamS[ctrl[c]] = des[c] + gain[c] * integral[c]
         # Dᵀ Âᵀ (n_q × ns): D_i = J_oi⁻¹ J_tip,i, block (i, i) = D_iᵀ, block (i, i−1) = −D_iᵀ
         # D_iᵀ = (J_oi⁻¹ J_tip,i)ᵀ = G_i
-        DtAt = np.zeros((nq, ns))
+        DtAt[:] = 0.0
         for i in range(m):
             for r_ in range(3):
                 for c in range(3):
@@ -308,17 +358,16 @@ def control_step(Pn, m, ci, cf, Xb, t, q_meas, dq_meas, h_meas, integral, W, tau
                         DtAt[3 * i + r_, 3 * (i - 1) + c] -= G[i, r_, c]
         if n_unc > 0:
             # λ_Sn from D_pᵀ Âᵀ λ_S = 0 (eq. 14)
-            Dn = np.empty((n_unc, n_unc))
-            r = np.zeros(n_unc)
             for p in range(n_pas):
+                rn[p] = 0.0
                 for c in range(n_unc):
                     Dn[p, c] = DtAt[pas[p], unc[c]]
                 for c in range(n_ctrl):
-                    r[p] -= DtAt[pas[p], ctrl[c]] * lamS[ctrl[c]]
-            if not solve_inplace(Dn, r, n_unc):
+                    rn[p] -= DtAt[pas[p], ctrl[c]] * lamS[ctrl[c]]
+            if not solve_inplace(Dn, rn, n_unc):
                 return False
             for c in range(n_unc):
-                lamS[unc[c]] = r[c]
+                lamS[unc[c]] = rn[c]
         for j in range(nq):
             acc = 0.0
             for c in range(ns):

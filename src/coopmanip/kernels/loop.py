@@ -22,7 +22,7 @@ from coopmanip.kernels.chain import (
     friction,
     make_work,
 )
-from coopmanip.kernels.control import control_step, quintic
+from coopmanip.kernels.control import control_scratch_size, control_step, quintic
 
 # index vector layout
 IX_L2SQ, IX_ETAU, IX_EHOS = 0, 1, 2
@@ -45,8 +45,8 @@ def disturbance(dist, nq, t, out):
 
 
 @njit(cache=True)
-def _rate(P, m, t, x, v, q_near, tau, dist, W, tf, td, tot, ddx, h):
-    if not chain_state(P, m, x, v, q_near, W):
+def _rate(P, m, t, x, v, q_near, tau, dist, W, tf, td, tot, ddx, h, with_q=False):
+    if not chain_state(P, m, x, v, q_near, W, with_q):
         return STATUS_UNREACHABLE
     return _accel(P, m, t, x, v, tau, dist, W, tf, td, tot, ddx, h)
 
@@ -70,13 +70,13 @@ def plant_step(P, m, t, x, v, q, tau, dist, dt, substeps, W, scratch, a_start):
 
     ``a_start`` is the acceleration already known at the start state (first stage).
     """
-    tf, td, tot, h = scratch[0], scratch[1], scratch[2], scratch[3]
-    a1, a2, a3, a4 = a_start.copy(), np.empty(3), np.empty(3), np.empty(3)
-    xs, vs = np.empty(3), np.empty(3)
+    tf, td, tot, h, R = scratch[0], scratch[1], scratch[2], scratch[3], scratch[4]
+    a1, a2, a3, a4, xs, vs, v2, v3 = R[0], R[1], R[2], R[3], R[4], R[5], R[6], R[7]
+    a1[:] = a_start
     hstep = dt / substeps
     for sub in range(substeps):
         if sub > 0:
-            st = _rate(P, m, t, x, v, q, tau, dist, W, tf, td, tot, a1, h)
+            st = _rate(P, m, t, x, v, q, tau, dist, W, tf, td, tot, a1, h, True)
             if st != STATUS_OK:
                 return st
             q[:] = W[0]
@@ -86,14 +86,14 @@ def plant_step(P, m, t, x, v, q, tau, dist, dt, substeps, W, scratch, a_start):
         st = _rate(P, m, t + 0.5 * hstep, xs, vs, q, tau, dist, W, tf, td, tot, a2, h)
         if st != STATUS_OK:
             return st
-        v2 = vs.copy()
+        v2[:] = vs
         for k in range(3):
             xs[k] = x[k] + 0.5 * hstep * v2[k]
             vs[k] = v[k] + 0.5 * hstep * a2[k]
         st = _rate(P, m, t + 0.5 * hstep, xs, vs, q, tau, dist, W, tf, td, tot, a3, h)
         if st != STATUS_OK:
             return st
-        v3 = vs.copy()
+        v3[:] = vs
         for k in range(3):
             xs[k] = x[k] + hstep * v3[k]
             vs[k] = v[k] + hstep * a3[k]
@@ -123,7 +123,8 @@ def run_one(Pt, Pn, m, ci, cf, Xb, dist, x0, q0, dt, steps, substeps, r_steps, m
     nq = 3 * m
     W = make_work(m)
     Wc = make_work(m)
-    scratch = (np.zeros(nq), np.zeros(nq), np.zeros(nq), np.zeros(nq))
+    scratch = (np.zeros(nq), np.zeros(nq), np.zeros(nq), np.zeros(nq), np.zeros((8, 3)))
+    Zc = np.zeros(control_scratch_size(m))
     x, v = x0.copy(), np.zeros(3)
     q = q0.copy()
     tau = np.zeros(nq)
@@ -141,7 +142,7 @@ def run_one(Pt, Pn, m, ci, cf, Xb, dist, x0, q0, dt, steps, substeps, r_steps, m
     for k in range(steps + 1):
         t = k * dt
         # wrench sensors see the wrench under the torque held so far
-        st = _rate(Pt, m, t, x, v, q, tau, dist, W, tf, td, tot, ddx, h)
+        st = _rate(Pt, m, t, x, v, q, tau, dist, W, tf, td, tot, ddx, h, True)
         if st != STATUS_OK:
             return st, k
         q[:] = W[0]
@@ -149,7 +150,7 @@ def run_one(Pt, Pn, m, ci, cf, Xb, dist, x0, q0, dt, steps, substeps, r_steps, m
             qm[j] = W[0][j] + noise_q[k, j]
             dqm[j] = W[1][j] + noise_dq[k, j]
             hm[j] = h[j] + noise_h[k, j]
-        if not control_step(Pn, m, ci, cf, Xb, t, qm, dqm, hm, integral, Wc, tau, xe, ve, lam):
+        if not control_step(Pn, m, ci, cf, Xb, t, qm, dqm, hm, integral, Wc, Zc, tau, xe, ve, lam):
             return STATUS_UNREACHABLE, k
         # the true wrench under the new torque (same chain state), and its squeeze part at the object's COM
         st = _accel(Pt, m, t, x, v, tau, dist, W, tf, td, tot, ddx, h)

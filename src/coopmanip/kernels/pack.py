@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopmanip.kernels.chain import ARM_STRIDE, O_BASE, O_COM, O_COUL, O_GRASP, O_H, O_INERTIA, O_LEN, O_MASS, O_VISC
+from coopmanip.kernels.chain import (
+    ARM_STRIDE, O_BASE, O_COM, O_COUL, O_GRASP, O_GRASP_CS, O_H, O_INERTIA, O_LEN, O_MASS, O_VISC,
+)
 from coopmanip.model.system import CooperativeSystem
 
 __all__ = ["pack_system", "system_vector_size"]
@@ -29,6 +31,7 @@ def pack_system(system: CooperativeSystem) -> np.ndarray:
         ):
             P[a + off : a + off + 3] = values
         P[a + O_H : a + O_H + 9] = arm.H.ravel()
+        P[a + O_GRASP_CS : a + O_GRASP_CS + 2] = np.cos(grasp[2]), np.sin(grasp[2])
     g = ARM_STRIDE * m
     P[g : g + 5] = (vs.pop(), system.obj.mass, system.obj.inertia, *system.gravity)
     return P
