@@ -145,9 +145,6 @@ def test_arm_accepts_numpy_arrays_for_geometry():
     assert arm.lengths == (0.2, 0.3) and arm.n == 2
 
 
-@pytest.mark.xfail(strict=True, reason="arm.py Arm.__post_init__ (lines 85-87) tests `if self.passive/viscous/coulomb` "
-                                       "for truthiness: a numpy array of 2+ values raises 'truth value of an array is "
-                                       "ambiguous'; use len(...) / np.size(...) > 0")
 @pytest.mark.parametrize("field, value", [("viscous", [0.1, 0.2]), ("coulomb", [0.05, 0.0]), ("passive", [True, False])])
 def test_arm_accepts_numpy_arrays_for_friction_and_passive_flags(field, value):
     arm = Arm(lengths=(0.2, 0.2), masses=(1.0, 1.0), com=(0.1, 0.1), inertias=(0.01, 0.01),

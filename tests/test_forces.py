@@ -190,9 +190,6 @@ def test_squeeze_torques_refuse_when_no_component_is_controllable():
     np.testing.assert_allclose(t.B.T @ np.concatenate([np.zeros(3), tau]), red.M @ [0.1, -0.1, 0.2], atol=1e-12)
 
 
-@pytest.mark.xfail(strict=True, reason="squeeze_torques does not validate len(lam_c): a wrong count fails inside "
-                                       "numpy (bare 'matmul: ... mismatch' ValueError), not with a SystemError_ "
-                                       "naming the expected n(m-1) / n_e values")
 @pytest.mark.parametrize("underactuated, lam_c", [(False, [0.5, 0.1]), (True, [0.5])])
 def test_squeeze_torques_refuse_wrong_number_of_components(underactuated, lam_c):
     system = uarm2_system(underactuated=underactuated)

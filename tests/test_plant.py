@@ -412,10 +412,6 @@ def test_squeeze_control_with_both_shoulders_passive_and_a_valid_partition():
     np.testing.assert_allclose(ddx, 0.0, atol=1e-9)
 
 
-@pytest.mark.xfail(strict=True, reason="forces.py squeeze_partition/squeeze_torques: the default partition (moments "
-                                       "first, then forces in index order) leaves (f_x, m) uncontrolled here, for which "
-                                       "D_p[:, u] is singular (cond ≈ 1e16); np.linalg.solve does not notice and "
-                                       "λ_S ≈ 1e15 N comes back silently (plant ẍ_o ≈ 8e3 m/s²)")
 def test_squeeze_control_with_both_shoulders_passive_default_partition():
     """Default partition: either the commanded squeeze is achieved or a SystemError_ says why."""
     system = uarm_with_passive(PASSIVE_SETS["shoulders"])

@@ -306,9 +306,6 @@ def test_refuses_bad_object(kwargs, match):
         RigidObject(**params)
 
 
-@pytest.mark.xfail(strict=True, reason="system.py CooperativeSystem.__post_init__ (line 117) converts gravity without "
-                                       "checking its length: a 3-vector is accepted silently (g_o then uses 2 of its "
-                                       "values and gravity_vector's einsum fails later with a shape error)")
 def test_refuses_gravity_that_is_not_an_in_plane_2_vector():
     with pytest.raises(SystemError_, match="gravity"):
         CooperativeSystem(arms=(uarm2_arm(), uarm2_arm((BASE_DISTANCE, 0, 0))), obj=_obj(2), gravity=(0.0, -9.81, 0.0))

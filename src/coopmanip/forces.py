@@ -84,20 +84,56 @@ class SqueezePartition:
     uncontrolled: tuple[int, ...]
 
 
-def squeeze_partition(system: CooperativeSystem, uncontrolled=None) -> SqueezePartition:
-    """Default: the uncontrolled components are moments first (§6.2: "the component ...
-    referring to the momentum applied to the object will not be controlled"), one per
-    passive joint. Refuses a system with no controllable squeeze (n_e = 0)."""
+#: Largest condition number of ``D_pᵀ Âᵀ`` restricted to the uncontrolled components for
+#: which ``λ_Sn`` is still computed (eq. 14); beyond it the split is numerically meaningless.
+MAX_PARTITION_CONDITION = 1e8
+
+
+def _passive_squeeze_block(system: CooperativeSystem, terms: ChainTerms) -> np.ndarray:
+    """``D_pᵀ Âᵀ``: how each squeeze component loads the passive joints (eq. 14)."""
+    return (squeeze_matrix(terms).T @ squeeze_basis(system))[system.passive]
+
+
+def squeeze_partition(system: CooperativeSystem, uncontrolled=None, terms: ChainTerms | None = None) -> SqueezePartition:
+    """Which components of ``λ_S`` follow from the passive joints (``λ_Sn``, one per passive joint).
+
+    Default preference: moments first (§6.2: "the component ... referring to the
+    momentum applied to the object will not be controlled"), then forces. With
+    ``terms`` (a pose of the chain), the first preferred set whose block of
+    ``D_pᵀ Âᵀ`` is well conditioned is taken, and an explicit set is checked;
+    a set for which eq. (14) cannot be solved is refused with the reason.
+    """
+    from itertools import combinations
+
     n_s, n_p = system.n_squeeze, system.n_passive
+    Dp = None if terms is None or n_p == 0 else _passive_squeeze_block(system, terms)
     if uncontrolled is None:
         moments = [j for j in range(n_s) if j % system.n == 2]
         forces = [j for j in range(n_s) if j % system.n != 2]
-        uncontrolled = (moments + forces)[:n_p]
+        order = moments + forces
+        if Dp is None:
+            uncontrolled = order[:n_p]
+        else:
+            rank = {j: r for r, j in enumerate(order)}
+            candidates = sorted(combinations(range(n_s), n_p), key=lambda c: sorted(rank[j] for j in c))
+            uncontrolled = next((c for c in candidates if np.linalg.cond(Dp[:, list(c)]) < MAX_PARTITION_CONDITION), None)
+            if uncontrolled is None:
+                raise SystemError_(
+                    "squeeze.uncontrolled: no set of squeeze components can follow the passive joints at this pose "
+                    "(eq. 14 is singular for every choice); switch squeeze control off"
+                )
     uncontrolled = tuple(sorted(int(j) for j in uncontrolled))
     if len(uncontrolled) != n_p or len(set(uncontrolled)) != n_p or any(not 0 <= j < n_s for j in uncontrolled):
         raise SystemError_(
             f"squeeze.uncontrolled: need {n_p} distinct indices in [0, {n_s}) (one per passive joint), got {uncontrolled}"
         )
+    if Dp is not None:
+        cond = np.linalg.cond(Dp[:, list(uncontrolled)])
+        if not cond < MAX_PARTITION_CONDITION:
+            raise SystemError_(
+                f"squeeze.uncontrolled = {list(uncontrolled)}: these components cannot follow the passive joints "
+                f"(eq. 14 has condition number {cond:.2g}); choose another set"
+            )
     controlled = tuple(j for j in range(n_s) if j not in uncontrolled)
     return SqueezePartition(controlled, uncontrolled)
 
@@ -140,8 +176,10 @@ def squeeze_torques(system: CooperativeSystem, terms: ChainTerms, lam_c, partiti
     At = squeeze_basis(system)
     DT_At = squeeze_matrix(terms).T @ At  # (n_q × n(m−1))
     passive = system.passive
-    lam_c = np.asarray(lam_c, dtype=float)
+    lam_c = np.atleast_1d(np.asarray(lam_c, dtype=float))
     if not passive.any():
+        if lam_c.shape != (system.n_squeeze,):
+            raise SystemError_(f"lam_c: expected n(m−1) = {system.n_squeeze} values (λ_S), got {lam_c.size}")
         lam_S = lam_c
     else:
         if system.n_e == 0:
@@ -149,9 +187,17 @@ def squeeze_torques(system: CooperativeSystem, terms: ChainTerms, lam_c, partiti
                 f"squeeze control: no controllable squeeze component (n_e = 0 with n_a = {system.n_active}, "
                 f"n = {system.n}); switch squeeze control off"
             )
-        part = partition or squeeze_partition(system)
+        if lam_c.shape != (system.n_e,):
+            raise SystemError_(f"lam_c: expected n_e = {system.n_e} values (λ_Sc), got {lam_c.size}")
+        part = partition or squeeze_partition(system, terms=terms)
         c, u = list(part.controlled), list(part.uncontrolled)
         Dp = DT_At[passive]
+        cond = np.linalg.cond(Dp[:, u])
+        if not cond < MAX_PARTITION_CONDITION:
+            raise SystemError_(
+                f"squeeze.uncontrolled = {u}: these components cannot follow the passive joints at this pose "
+                f"(eq. 14 has condition number {cond:.2g}); choose another set"
+            )
         lam_S = np.zeros(system.n_squeeze)
         lam_S[c] = lam_c
         lam_S[u] = np.linalg.solve(Dp[:, u], -Dp[:, c] @ lam_c)

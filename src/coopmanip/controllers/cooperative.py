@@ -89,7 +89,11 @@ class CooperativeController:
                     f"controller.squeeze: no controllable squeeze component (n_e = 0: n_a = {sys_.n_active} "
                     f"is not > n = {sys_.n}); set squeeze control off"
                 )
-            part = self.squeeze.partition or squeeze_partition(sys_)
+            x0 = self.task.reference(0.0)[0]
+            part = squeeze_partition(
+                sys_, None if self.squeeze.partition is None else self.squeeze.partition.uncontrolled,
+                terms=chain_terms(sys_, x0, np.zeros(3)),
+            )
             object.__setattr__(self, "squeeze", SqueezeLaw(self.squeeze.gain, self.squeeze.desired, part))
             controlled = part.controlled
         if self.squeeze is not None:

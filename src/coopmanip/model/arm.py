@@ -82,9 +82,9 @@ class Arm:
         for name in ("masses", "com", "inertias"):
             set_(name, _as_tuple(getattr(self, name), name, n))
         set_("base", _as_tuple(self.base, "base", 3))
-        set_("passive", tuple(bool(p) for p in self.passive) if self.passive else (False,) * n)
-        set_("viscous", _as_tuple(self.viscous, "viscous", n) if self.viscous else (0.0,) * n)
-        set_("coulomb", _as_tuple(self.coulomb, "coulomb", n) if self.coulomb else (0.0,) * n)
+        set_("passive", tuple(bool(p) for p in np.ravel(self.passive)) if np.size(self.passive) else (False,) * n)
+        set_("viscous", _as_tuple(self.viscous, "viscous", n) if np.size(self.viscous) else (0.0,) * n)
+        set_("coulomb", _as_tuple(self.coulomb, "coulomb", n) if np.size(self.coulomb) else (0.0,) * n)
         if len(self.passive) != n:
             raise ValueError(f"passive: expected {n} flags, got {len(self.passive)}")
         if min(self.lengths) <= 0:

@@ -114,7 +114,10 @@ class CooperativeSystem:
         if len(elbows) != m or any(e not in (1, -1) for e in elbows):
             raise SystemError_(f"elbows: one of +1/-1 per arm expected, got {self.elbows}")
         object.__setattr__(self, "elbows", elbows)
-        object.__setattr__(self, "gravity", tuple(float(g) for g in self.gravity))
+        gravity = tuple(float(g) for g in np.ravel(self.gravity))
+        if len(gravity) != 2 or not all(np.isfinite(gravity)):
+            raise SystemError_(f"gravity: expected 2 finite in-plane values (g_x, g_y) in m/s², got {self.gravity}")
+        object.__setattr__(self, "gravity", gravity)
         offsets = np.cumsum([0] + [a.n for a in arms])
         object.__setattr__(self, "slices", tuple(slice(int(a), int(b)) for a, b in zip(offsets[:-1], offsets[1:])))
         if self.n_active < N_OBJECT:
