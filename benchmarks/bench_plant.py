@@ -1,0 +1,109 @@
+"""Cost of one closed-loop run: exact plant + a model-based controller, 5 s at 1 ms.
+
+Prints µs per control step for the compiled engine (the default) beside the numpy
+reference engine (the baseline, timed on a shorter horizon), the share of a step
+spent in the plant, and the scaling with the number of arms.
+
+    python benchmarks/bench_plant.py
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from common import machine, ring_system
+from numba import njit
+
+from coopmanip.controllers.compiled import CompiledController
+from coopmanip.controllers.cooperative import CooperativeController, Measurement, SqueezeLaw
+from coopmanip.controllers.laws import ComputedTorqueLaw
+from coopmanip.kernels.chain import make_work
+from coopmanip.kernels.control import control_scratch_size, control_step
+from coopmanip.kernels.pack import pack_controller, pack_system
+from coopmanip.model.system import joint_state
+from coopmanip.model.uarm2 import paper_disturbance, paper_task, uarm2_system
+from coopmanip.plant import Plant, WindowedSineDisturbance
+from coopmanip.simulation import simulate
+from coopmanip.task import QuinticTask
+
+DT = 1e-3
+
+
+def controller_for(system, task):
+    return CooperativeController(system, task, ComputedTorqueLaw(np.full(3, 100.0), np.full(3, 20.0)),
+                                 SqueezeLaw(0.9, 0.0), DT)
+
+
+def time_run(plant, ctl, duration, engine, repeat=3):
+    simulate(plant, ctl, min(duration, 0.01), engine=engine)  # compile / warm up
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        simulate(plant, ctl, duration, engine=engine)
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+@njit(cache=True)
+def _repeat_control(P, m, ci, cf, Xb, q, dq, h, n):
+    W, Z = make_work(m), np.zeros(control_scratch_size(m))
+    tau, x, v, lam, integral = np.zeros(3 * m), np.zeros(3), np.zeros(3), np.zeros(3 * m), np.zeros(3 * m)
+    for _ in range(n):
+        control_step(P, m, ci, cf, Xb, 1.0, q, dq, h, integral, W, Z, tau, x, v, lam)
+    return tau
+
+
+def controller_cost(ctl, x_o, n=20000):
+    """µs per controller step inside compiled code (the controller's share of a closed-loop step)."""
+    q, dq = joint_state(ctl.system, x_o, np.array([0.01, 0.01, 0.02]))
+    ci, cf, Xb = pack_controller(ctl)
+    args = (pack_system(ctl.system), ctl.system.m, ci, cf, Xb, q, dq, np.zeros(ctl.system.n_q))
+    _repeat_control(*args, 10)
+    t0 = time.perf_counter()
+    _repeat_control(*args, n)
+    return (time.perf_counter() - t0) / n * 1e6
+
+
+def python_call_cost(ctl, x_o, n=20000):
+    """µs per step of :class:`CompiledController` called from Python (a 1 kHz loop's budget is 1000 µs)."""
+    q, dq = joint_state(ctl.system, x_o, np.array([0.01, 0.01, 0.02]))
+    meas = Measurement(1.0, q, dq, np.zeros((ctl.system.m, 3)))
+    cc = CompiledController(ctl)
+    integral = cc.initial_integral()
+    cc.step(meas, integral)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        cc.step(meas, integral)
+    return (time.perf_counter() - t0) / n * 1e6
+
+
+def main() -> None:
+    print(machine())
+    print("\nUArm II, paper task, 5 s at 1 ms (5000 control steps), computed torque + squeeze control")
+    print(f"{'configuration':<16}{'engine':<11}{'run (s)':>9}{'µs/step':>10}")
+    for under in (False, True):
+        nominal = uarm2_system(underactuated=under)
+        truth = uarm2_system(underactuated=under, viscous=(0.02,) * 3, coulomb=(0.03,) * 3)
+        plant, ctl = Plant(truth, disturbance=paper_disturbance()), controller_for(nominal, paper_task())
+        name = "underactuated" if under else "fully actuated"
+        fast = time_run(plant, ctl, 5.0, "compiled")
+        ref = time_run(plant, ctl, 0.2, "reference", repeat=1)
+        print(f"{name:<16}{'compiled':<11}{fast:>9.3f}{fast / 5000 * 1e6:>10.1f}")
+        print(f"{'':<16}{'reference':<11}{ref * 25:>9.1f}{ref / 200 * 1e6:>10.1f}   (timed over 0.2 s, ×25)")
+    print("\nScaling with the number of arms (compiled, 1 s at 1 ms; plant share = 1 − controller/step)")
+    print(f"{'arms':>5}{'µs/step':>10}{'controller µs':>15}{'plant share':>13}{'from Python µs':>16}")
+    for m in (2, 3, 4, 6):
+        system, x0 = ring_system(m)
+        task = QuinticTask(tuple(x0), tuple(x0 + [0.01, 0.01, 0.02]), 1.0)
+        nq = system.n_q
+        dist = WindowedSineDisturbance((0.01,) * nq, tuple(np.linspace(4, 6, nq) * np.pi), center=0.5, width=0.2)
+        plant, ctl = Plant(system, disturbance=dist), controller_for(system, task)
+        per_step = time_run(plant, ctl, 1.0, "compiled") / 1000 * 1e6
+        c_us = controller_cost(ctl, x0)
+        py_us = python_call_cost(ctl, x0)
+        print(f"{m:>5}{per_step:>10.1f}{c_us:>15.1f}{max(0.0, 1 - c_us / per_step):>13.0%}{py_us:>16.1f}")
+
+
+if __name__ == "__main__":
+    main()
