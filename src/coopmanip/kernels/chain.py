@@ -33,12 +33,13 @@ def global_offset(m: int) -> int:
     return ARM_STRIDE * m
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def wrap(a):
-    return (a + np.pi) % TWO_PI - np.pi
+    """Angle in [−π, π) (floor instead of fmod: one instruction)."""
+    return a - TWO_PI * np.floor((a + np.pi) / TWO_PI)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def solve_inplace(A, b, n):
     """Solve ``A x = b`` (n × n, leading block) by Gaussian elimination with partial pivoting.
 
@@ -72,7 +73,7 @@ def solve_inplace(A, b, n):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def inv3(A, out):
     """Inverse of a 3 × 3 matrix by cofactors; returns the determinant."""
     a, b, c = A[0, 0], A[0, 1], A[0, 2]
@@ -87,7 +88,7 @@ def inv3(A, out):
     return det
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def tip_pose3(P, i, q, o, out):
     a = ARM_STRIDE * i
     phi = P[a + O_BASE + 2]
@@ -99,7 +100,7 @@ def tip_pose3(P, i, q, o, out):
     out[0], out[1], out[2] = x, y, phi
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def tip_jacobian3(P, i, q, o, Jt):
     """Tip Jacobian of arm ``i`` (3 × 3)."""
     a = ARM_STRIDE * i
@@ -114,7 +115,7 @@ def tip_jacobian3(P, i, q, o, Jt):
         Jt[1, k] += Jt[1, k + 1]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def arm_terms(P, i, dq, o, T, Jt, Jtd, M, C, gvec, grav_x, grav_y):
     """``J̇_tip``, ``M``, Christoffel ``C`` and ``g`` of arm ``i`` (module docstring of arm.py).
 
@@ -161,7 +162,7 @@ def arm_terms(P, i, dq, o, T, Jt, Jtd, M, C, gvec, grav_x, grav_y):
         gvec[k] = acc
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def link_directions(P, i, c0, s0, x0, x1, x2, q_near, o, T, q_out, with_q):
     """Closed-form 3R inverse kinematics for the grasp of arm ``i`` at object pose ``x``.
 
@@ -203,7 +204,7 @@ def link_directions(P, i, c0, s0, x0, x1, x2, q_near, o, T, q_out, with_q):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def grasp_lever(P, i, x2):
     """``R(φ_o) r_i``: the grasp point of arm ``i`` relative to the object's COM."""
     a = ARM_STRIDE * i
@@ -212,7 +213,7 @@ def grasp_lever(P, i, x2):
     return c * rx - s * ry, s * rx + c * ry
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def make_work(m):
     """Preallocated work arrays for one chain evaluation of an m-arm system."""
     nq = 3 * m
@@ -234,7 +235,7 @@ def make_work(m):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def chain_state(P, m, x, v, q_near, W, with_q=True):
     """Joint state holding the object at ``(x, v)`` (eq. 1) and every arm's terms.
 
@@ -271,7 +272,7 @@ def chain_state(P, m, x, v, q_near, W, with_q=True):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def friction(P, m, dq, out):
     """Joint friction ``−(viscous·q̇ + coulomb·tanh(q̇/v_s))`` (SPEC §4)."""
     vs = P[ARM_STRIDE * m]
@@ -282,7 +283,7 @@ def friction(P, m, dq, out):
             out[3 * i + k] = -(P[a + O_VISC + k] * w + P[a + O_COUL + k] * np.tanh(w / vs))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def constrained_accel(P, m, x, v, tau_total, W, ddx, h_out):
     """Constrained dynamics (plant.py docstring) at the state already in ``W``.
 

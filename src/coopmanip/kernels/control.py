@@ -25,7 +25,7 @@ CF_DT = 34
 CF_SQ = 35  # squeeze gain (n_ctrl) then desired (n_ctrl)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def mm(A, B, out, transpose_a=False):
     """``out = A B`` (or ``Aᵀ B``) for 3 × 3 matrices, without BLAS call overhead."""
     for r in range(3):
@@ -36,7 +36,7 @@ def mm(A, B, out, transpose_a=False):
             out[r, c] = acc
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def mv(A, x, out, transpose_a=False):
     """``out = A x`` (or ``Aᵀ x``) for a 3 × 3 matrix."""
     for r in range(3):
@@ -46,7 +46,7 @@ def mv(A, x, out, transpose_a=False):
         out[r] = acc
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def quintic(cf, t, xd, dxd, ddxd):
     """Reference of :class:`coopmanip.task.QuinticTask`."""
     T = cf[CF_TASK + 6]
@@ -62,7 +62,7 @@ def quintic(cf, t, xd, dxd, ddxd):
         ddxd[k] = dds * d
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def object_from_encoders(P, q, dq, x, v, tip, Jt, vt):
     """Object pose and velocity from arm 1's encoders (forward kinematics); ``tip, Jt, vt`` are scratch."""
     tip_pose3(P, 0, q, 0, tip)
@@ -77,7 +77,7 @@ def object_from_encoders(P, q, dq, x, v, tip, Jt, vt):
     v[0], v[1], v[2] = vt[0] + ry * vt[2], vt[1] - rx * vt[2], vt[2]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def lpv_input(ci, Xb, e, de, u, f, X, y):
     """``u = −B2ᵀ X⁻¹(ρ) x̃`` with ``X(ρ) = Σ_j f_j(ρ) X_j``, ``ρ = e`` (paper §6.1); ``f, X, y`` are scratch."""
     nb = Xb.shape[0]
@@ -101,7 +101,7 @@ def lpv_input(ci, Xb, e, de, u, f, X, y):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def control_scratch_size(m):
     """Length of the float scratch buffer :func:`control_step` carves its work arrays from."""
     nq, ns = 3 * m, 3 * (m - 1)
@@ -109,12 +109,12 @@ def control_scratch_size(m):
         + nq * ns + nq + 16
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _carve(Z, off, n):
     return Z[off : off + n], off + n
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def control_step(Pn, m, ci, cf, Xb, t, q_meas, dq_meas, h_meas, integral, W, Z, tau_out, x, v, lam_out):
     """One control instant of :class:`coopmanip.controllers.cooperative.CooperativeController`.
 

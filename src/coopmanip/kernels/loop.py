@@ -32,7 +32,7 @@ IX_FINAL_ERR = 9  # ‖x_o − x_o^d‖ at the end
 N_INDEX = 10
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def disturbance(dist, nq, t, out):
     """Windowed sines ``a_j exp(−(t − t_c)²/w) sin(ω_j t + φ_j)`` (paper §6 form).
 
@@ -44,14 +44,14 @@ def disturbance(dist, nq, t, out):
         out[j] = dist[j] * env * np.sin(dist[nq + j] * t + dist[2 * nq + j])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _rate(P, m, t, x, v, q_near, tau, dist, W, tf, td, tot, ddx, h, with_q=False):
     if not chain_state(P, m, x, v, q_near, W, with_q):
         return STATUS_UNREACHABLE
     return _accel(P, m, t, x, v, tau, dist, W, tf, td, tot, ddx, h)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _accel(P, m, t, x, v, tau, dist, W, tf, td, tot, ddx, h):
     """Accelerations and wrenches at the chain state already in ``W``."""
     nq = 3 * m
@@ -64,7 +64,7 @@ def _accel(P, m, t, x, v, tau, dist, W, tf, td, tot, ddx, h):
     return STATUS_OK
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def plant_step(P, m, t, x, v, q, tau, dist, dt, substeps, W, scratch, a_start):
     """RK4 over ``dt`` with ``tau`` held; updates ``x, v, q`` in place. Returns a status.
 
@@ -111,7 +111,7 @@ def plant_step(P, m, t, x, v, q, tau, dist, dt, substeps, W, scratch, a_start):
     return STATUS_OK
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def run_one(Pt, Pn, m, ci, cf, Xb, dist, x0, q0, dt, steps, substeps, r_steps, max_speed, rho_bound, rate_bound,
             noise_q, noise_dq, noise_h, record, rec_x, rec_v, rec_q, rec_dq, rec_tau, rec_td, rec_h, rec_hoS,
             rec_lam, index):
@@ -203,7 +203,7 @@ def run_one(Pt, Pn, m, ci, cf, Xb, dist, x0, q0, dt, steps, substeps, r_steps, m
     return STATUS_OK, steps
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def sensor_noise(seed, steps, nq, scale):
     """Seeded Gaussian sensor noise for every control instant: (σ_q, σ_dq, σ_h) · N(0, 1)."""
     np.random.seed(seed)
@@ -219,7 +219,7 @@ def sensor_noise(seed, steps, nq, scale):
     return n_q, n_dq, n_h
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def run_batch(Pt, Pn, m, ci, cf, Xb, dist, x0, q0, dt, steps, substeps, r_steps, max_speed, rho_bound, rate_bound,
               noise_scale, seeds, index, status, fail_step):
     """``run_one`` for every row of ``Pt`` (true plants) and ``dist`` (disturbances), in parallel.
