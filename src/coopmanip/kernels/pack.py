@@ -60,6 +60,8 @@ def pack_controller(controller) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     elif isinstance(law, LpvLaw):
         kind = K.LAW_LPV
         syn = law.synthesis
+        if not (np.array_equal(syn.B2, np.vstack([np.eye(3), np.zeros((3, 3))])) and not np.any(syn.C2)):
+            raise ValueError("the compiled quasi-LPV law needs B2 = [I; 0] and C2 = 0 (paper §6.1)")
         basis = {"paper": K.BASIS_PAPER, "constant": K.BASIS_CONSTANT, "affine": K.BASIS_AFFINE}.get(syn.basis.name)
         if basis is None:
             raise ValueError(f"lpv basis {syn.basis.name!r}: the compiled controller supports paper, constant, affine")
