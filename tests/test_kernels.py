@@ -107,3 +107,28 @@ def test_batch_equals_single_run():
         e_tau = np.abs(traj.tau[:-1]).sum() * dt
         e_hos = np.trapezoid(np.abs(traj.h_oS).sum(axis=1), traj.t)
         np.testing.assert_allclose(index[b, [IX_L2SQ, IX_ETAU, IX_EHOS]], [l2sq, e_tau, e_hos], rtol=1e-10)
+
+
+@pytest.fixture(scope="module")
+def lpv_law():
+    """The paper's quasi-LPV design (§6.1) for the nominal UArm II model, with P narrowed to ±0.08 m
+    (the bundled scenarios' value: the paper's ±0.1 m reaches poses these arms cannot hold)."""
+    from coopmanip.controllers.design import error_input_matrix, quasi_lpv_a
+    from coopmanip.controllers.laws import LpvLaw
+    from coopmanip.synthesis.lpv import LpvOptions, synthesize_lpv
+
+    B = error_input_matrix()
+    syn = synthesize_lpv(quasi_lpv_a(uarm2_system(), paper_task()), B1=B, B2=B, C1=np.eye(6), C2=np.zeros((3, 6)),
+                         options=LpvOptions(rho_lower=(-0.08, -0.08, -np.radians(9)), rho_upper=(0.08, 0.08, np.radians(9))))
+    return LpvLaw(syn)
+
+
+@pytest.mark.parametrize("under", [False, True], ids=["full", "under"])
+def test_compiled_lpv_equals_reference(under, lpv_law):
+    truth = uarm2_system(underactuated=under, viscous=(0.02,) * 3, coulomb=(0.03,) * 3)
+    ctl = CooperativeController(uarm2_system(underactuated=under), paper_task(), lpv_law, SqueezeLaw(0.9, 0.0), 1e-3)
+    plant = Plant(truth, disturbance=paper_disturbance())
+    fast = simulate(plant, ctl, 0.05, sensors=NOISE, seed=2)
+    ref = simulate(plant, ctl, 0.05, sensors=NOISE, seed=2, engine="reference")
+    for key, value in ref.arrays().items():
+        _assert_same(fast.arrays()[key], value, key)
