@@ -24,40 +24,9 @@ Z3 = np.zeros((3, 3))
 PAPER = dict(gamma=4.0, Q1=I3, Q2=10 * I3, Q12=Z3, R=I3)  # paper §6.1
 
 
-# ---------------------------------------------------------------------------
-# Independent H∞ norm (test-only): Hamiltonian bisection (Boyd, Balakrishnan &
-# Kabamba 1989) for a stable strictly proper system (A, B, C).
-# ---------------------------------------------------------------------------
-def _has_imaginary_eigenvalue(H: np.ndarray) -> bool:
-    lam = np.linalg.eigvals(H)
-    return bool(np.any(np.abs(lam.real) <= 1e-9 * (1.0 + np.abs(lam))))
-
-
-def sigma_max(A, B, C, w):
-    n = A.shape[0]
-    G = C @ np.linalg.solve(1j * w * np.eye(n) - A, B)
-    return float(np.linalg.svd(G, compute_uv=False)[0])
-
-
-def hinf_norm(A, B, C, rtol=1e-7):
-    assert np.max(np.linalg.eigvals(A).real) < 0, "H∞ norm needs a Hurwitz A"
-    freqs = np.concatenate([[0.0], np.logspace(-3, 3, 61)])
-    lo = max(sigma_max(A, B, C, w) for w in freqs)
-
-    def above(g):  # True when g > ‖G‖∞
-        H = np.block([[A, B @ B.T / g**2], [-C.T @ C, -A.T]])
-        return not _has_imaginary_eigenvalue(H)
-
-    hi = 2.0 * lo + 1e-12
-    while not above(hi):
-        lo, hi = hi, 2.0 * hi
-    while hi - lo > rtol * hi:
-        mid = 0.5 * (lo + hi)
-        if above(mid):
-            hi = mid
-        else:
-            lo = mid
-    return hi
+# Independent H∞ norm: Hamiltonian bisection (Boyd, Balakrishnan & Kabamba 1989),
+# shared with the other design checks and independent of the synthesis code.
+from coopmanip.synthesis.checks import hinf_norm, sigma_max  # noqa: E402
 
 
 def _sqrt_psd(Q):

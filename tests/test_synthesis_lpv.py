@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import coopmanip.synthesis.lpv as lpv
+from coopmanip.synthesis.checks import hinf_norm
 from coopmanip.synthesis.errors import SynthesisError
 from coopmanip.synthesis.lpv import (
     LpvOptions,
@@ -70,30 +71,6 @@ def a_of_rho(r):
     out[:3, :3] = -np.linalg.solve(inertia(r), coriolis(r, V_BAR))
     out[3:, :3] = np.eye(3)
     return out
-
-
-def hinf_norm(A, Bw, Cz, rtol=1e-7):
-    """H∞ norm of (A, Bw, Cz, 0) by Hamiltonian bisection (test-only, independent)."""
-    assert np.max(np.linalg.eigvals(A).real) < 0
-
-    def sig(w):
-        G = Cz @ np.linalg.solve(1j * w * np.eye(A.shape[0]) - A, Bw)
-        return np.linalg.svd(G, compute_uv=False)[0]
-
-    lo = max(sig(w) for w in np.concatenate([[0.0], np.logspace(-3, 3, 61)]))
-
-    def above(g):
-        H = np.block([[A, Bw @ Bw.T / g**2], [-Cz.T @ Cz, -A.T]])
-        lam = np.linalg.eigvals(H)
-        return not np.any(np.abs(lam.real) <= 1e-9 * (1 + np.abs(lam)))
-
-    hi = 2 * lo
-    while not above(hi):
-        lo, hi = hi, 2 * hi
-    while hi - lo > rtol * hi:
-        mid = 0.5 * (lo + hi)
-        lo, hi = (lo, mid) if above(mid) else (mid, hi)
-    return hi
 
 
 @pytest.fixture(scope="module")
