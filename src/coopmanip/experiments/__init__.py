@@ -1,0 +1,34 @@
+"""Experiments: scenarios as data, building and running them, indexes, calibration, reproduction.
+
+Ten lines from a notebook::
+
+    from coopmanip.experiments import load_scenario, run_scenario
+    from coopmanip.io.results import write_run, load_run
+
+    sc = load_scenario("uarm2-under-game", ["controller.gamma=3"])
+    result = run_scenario(sc)
+    print(result.indexes)                     # L2[x̃], E[τ], E[h_oS] of paper §6
+    write_run(result, "runs/under-game")      # SPEC §4 run directory
+"""
+
+from coopmanip.experiments.build import TaskPathError, build_experiment
+from coopmanip.experiments.calibration import CalibrationError, calibrate_friction
+from coopmanip.experiments.indexes import Indexes, performance_indexes
+from coopmanip.experiments.registry import list_scenarios
+from coopmanip.experiments.run import RunResult, run_scenario
+from coopmanip.experiments.scenario import Scenario, ScenarioError, load_scenario
+
+__all__ = [
+    "Scenario",
+    "ScenarioError",
+    "load_scenario",
+    "list_scenarios",
+    "TaskPathError",
+    "build_experiment",
+    "RunResult",
+    "run_scenario",
+    "Indexes",
+    "performance_indexes",
+    "CalibrationError",
+    "calibrate_friction",
+]

@@ -1,0 +1,125 @@
+"""Run one scenario end to end: build, simulate, measure.
+
+:func:`run_scenario` is what ``coopmanip run`` calls; it returns a
+:class:`RunResult` holding the trajectory, the synthesis record, the indexes of
+paper §6, the ρ/ν validity check of a quasi-LPV run (paper §4: "the values for P
+and ν must be checked") and the software versions that produced it.
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+import coopmanip
+from coopmanip.experiments.build import (
+    Experiment,
+    PathCheck,
+    SynthesisRecord,
+    build_experiment,
+    lpv_bounds,
+)
+from coopmanip.experiments.indexes import Indexes, performance_indexes
+from coopmanip.experiments.scenario import Scenario
+from coopmanip.model.system import CooperativeSystem
+from coopmanip.simulation import SensorNoise, Trajectory, simulate
+
+__all__ = ["RunResult", "run_scenario", "run_experiment", "lpv_validity", "software_versions"]
+
+_PACKAGES = ("numpy", "scipy", "numba", "cvxpy", "clarabel", "pydantic", "matplotlib")
+
+
+def software_versions() -> dict[str, str | None]:
+    """Versions of Python, coopmanip and the numerical packages (``None``: not installed)."""
+    out: dict[str, str | None] = {"python": platform.python_version(), "coopmanip": coopmanip.__version__}
+    for name in _PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def lpv_validity(arrays: Mapping[str, np.ndarray], rho_bound, rate_bound) -> dict[str, Any]:
+    """Did the run stay in the design set: ``ρ = x_o − x_o^d ∈ P`` and ``|ρ̇| ≤ ν``?
+
+    ``rho_bound`` is P's half-width, ``rate_bound`` is ν (SI units). Returns plain
+    data: the largest ``|ρ_i|`` and ``|ρ̇_i|`` over the run, their fractions of the
+    bounds, and the first time each bound was exceeded (``None`` if never).
+    """
+    t = np.asarray(arrays["t"], float)
+    rho = np.asarray(arrays["x_o"], float) - np.asarray(arrays["x_o_des"], float)
+    rho[:, 2] = (rho[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    rate = np.asarray(arrays["dx_o"], float) - np.asarray(arrays["dx_o_des"], float)
+    rho_bound, rate_bound = np.asarray(rho_bound, float), np.asarray(rate_bound, float)
+
+    def check(values, bound):
+        out_of = np.abs(values) > bound
+        bad = np.flatnonzero(out_of.any(axis=1))
+        peak = np.abs(values).max(axis=0)
+        return {
+            "max_abs": peak.tolist(),
+            "bound": bound.tolist(),
+            "max_fraction_of_bound": float((peak / bound).max()),
+            "first_violation_t": float(t[bad[0]]) if bad.size else None,
+            "ok": bool(bad.size == 0),
+        }
+
+    rho_check, rate_check = check(rho, rho_bound), check(rate, rate_bound)
+    return {"rho_in_P": rho_check, "rate_within_nu": rate_check, "ok": rho_check["ok"] and rate_check["ok"]}
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """One finished run (see the module docstring)."""
+
+    scenario: Scenario
+    nominal: CooperativeSystem
+    truth: CooperativeSystem
+    trajectory: Trajectory
+    synthesis: SynthesisRecord
+    path_check: PathCheck
+    indexes: Indexes
+    validity: dict | None
+    versions: dict
+    elapsed_s: float
+
+    @property
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The trajectory arrays of SPEC §4."""
+        return self.trajectory.arrays()
+
+
+def run_experiment(experiment: Experiment, *, progress: Callable[[float], None] | None = None) -> RunResult:
+    """Simulate a built experiment and measure it."""
+    sc = experiment.scenario
+    start = time.perf_counter()
+    sensors = SensorNoise(q=sc.sensors.q, dq=sc.sensors.dq, h=sc.sensors.h)
+    traj = simulate(experiment.plant, experiment.controller, sc.duration, sensors=sensors, seed=sc.seed,
+                    progress=progress)
+    arrays = traj.arrays()
+    indexes = performance_indexes(arrays, t_r=sc.t_r)
+    bounds = lpv_bounds(sc)
+    validity = lpv_validity(arrays, *bounds) if bounds is not None else None
+    return RunResult(
+        scenario=sc, nominal=experiment.nominal, truth=experiment.truth, trajectory=traj,
+        synthesis=experiment.synthesis, path_check=experiment.path_check, indexes=indexes, validity=validity,
+        versions=software_versions(), elapsed_s=time.perf_counter() - start,
+    )
+
+
+def run_scenario(
+    scenario: Scenario, *, progress: Callable[[float], None] | None = None, cache_dir: Path | None = None
+) -> RunResult:
+    """Build and run ``scenario``; ``progress(t)`` is called after every control instant.
+
+    Raises ``ScenarioError``, ``TaskPathError``, ``SynthesisError``, ``SystemError_``
+    or ``SimulationError`` with a message naming what failed.
+    """
+    return run_experiment(build_experiment(scenario, cache_dir=cache_dir), progress=progress)

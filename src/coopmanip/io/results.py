@@ -1,0 +1,309 @@
+"""A run directory (SPEC §4): write it atomically, read it back.
+
+``DIR/summary.json``
+    scenario name and description, configuration, controller, synthesis record,
+    the three indexes and ``t_r``, the ρ/ν validity check (quasi-LPV), the task-path
+    check, seed, software versions and the resolved scenario.
+``DIR/model.json``
+    ``{"plant": M, "nominal": M}`` with ``M = {"arms": [{"base", "lengths",
+    "masses", "com", "inertias", "passive", "viscous_friction",
+    "coulomb_friction", "coulomb_velocity"}], "object": {"mass", "inertia",
+    "grasps"}, "gravity"}``, SI units and radians.
+``DIR/trajectory.npz``
+    plain arrays (no pickled objects), time on axis 0: ``t, x_o, x_o_des, dx_o,
+    dx_o_des, q, dq, tau, tau_d, h, h_oS``.
+``DIR/figures/*.png``
+    the run's figures (paper figs. 2–6), when the figures module is available.
+
+Everything is first written to a hidden temporary folder next to ``DIR`` and moved
+into place with one rename at the end, so a failure leaves no partial ``DIR``.
+Only plain data is read back: JSON, and ``np.load(..., allow_pickle=False)``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import secrets
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator, Mapping
+
+import numpy as np
+
+from coopmanip.model.system import CooperativeSystem
+
+__all__ = [
+    "FORMAT",
+    "SUMMARY_FILE",
+    "MODEL_FILE",
+    "TRAJECTORY_FILE",
+    "FIGURES_DIR",
+    "TRAJECTORY_ARRAYS",
+    "ResultsError",
+    "SavedRun",
+    "WrittenRun",
+    "model_dict",
+    "summary_dict",
+    "to_jsonable",
+    "write_json",
+    "check_out_dir",
+    "atomic_directory",
+    "write_run_files",
+    "write_run",
+    "load_run",
+]
+
+FORMAT = "coopmanip-run/1"
+SUMMARY_FILE, MODEL_FILE, TRAJECTORY_FILE, FIGURES_DIR = "summary.json", "model.json", "trajectory.npz", "figures"
+#: The arrays of trajectory.npz, SPEC §4.
+TRAJECTORY_ARRAYS = ("t", "x_o", "x_o_des", "dx_o", "dx_o_des", "q", "dq", "tau", "tau_d", "h", "h_oS")
+
+
+class ResultsError(ValueError):
+    """A run directory that cannot be written or read."""
+
+
+# --- plain data -------------------------------------------------------------------------------
+
+
+def to_jsonable(obj: Any) -> Any:
+    """Numpy scalars/arrays and tuples to JSON types; non-finite floats to ``None``."""
+    if isinstance(obj, Mapping):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, (np.bool_, bool)):
+        return bool(obj)
+    if isinstance(obj, (np.integer, int)):
+        return int(obj)
+    if isinstance(obj, (np.floating, float)):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, Path):
+        return str(obj)
+    if obj is None or isinstance(obj, str):
+        return obj
+    raise TypeError(f"cannot write {type(obj).__name__} as JSON")
+
+
+def write_json(path: Path, data: Any) -> None:
+    Path(path).write_text(json.dumps(to_jsonable(data), indent=2, allow_nan=False) + "\n", encoding="utf-8")
+
+
+def model_dict(system: CooperativeSystem) -> dict:
+    """One ``M`` of model.json (SPEC §4), SI units and radians."""
+    return {
+        "arms": [
+            {
+                "base": list(a.base),
+                "lengths": list(a.lengths),
+                "masses": list(a.masses),
+                "com": list(a.com),
+                "inertias": list(a.inertias),
+                "passive": list(a.passive),
+                "viscous_friction": list(a.viscous),
+                "coulomb_friction": list(a.coulomb),
+                "coulomb_velocity": a.coulomb_velocity,
+            }
+            for a in system.arms
+        ],
+        "object": {"mass": system.obj.mass, "inertia": system.obj.inertia, "grasps": [list(g) for g in system.obj.grasps]},
+        "gravity": list(system.gravity),
+    }
+
+
+def _passive_pairs(system: CooperativeSystem) -> list[list[int]]:
+    return [[i + 1, j + 1] for i, a in enumerate(system.arms) for j, p in enumerate(a.passive) if p]
+
+
+def summary_dict(result) -> dict:
+    """summary.json's content for a :class:`coopmanip.experiments.run.RunResult`."""
+    sc = result.scenario
+    nominal = result.nominal
+    resolved = sc.resolved()
+    return to_jsonable({
+        "format": FORMAT,
+        "scenario": sc.name,
+        "description": sc.description,
+        "configuration": {
+            "actuation": "underactuated" if nominal.n_passive else "fully actuated",
+            "arms": nominal.m,
+            "joints": nominal.n_q,
+            "passive_joints": _passive_pairs(nominal),
+            "squeeze_control": sc.squeeze.enabled,
+            "controlled_squeeze_components": nominal.n_e if sc.squeeze.enabled else 0,
+            "disturbance": resolved["disturbance"],
+            "sensors": resolved["sensors"],
+        },
+        "controller": {**resolved["controller"], "squeeze": resolved["squeeze"], "dt": sc.simulation.dt},
+        "synthesis": result.synthesis.to_dict(),
+        "indexes": {"L2_x": result.indexes.L2_x, "E_tau": result.indexes.E_tau, "E_h_oS": result.indexes.E_h_oS},
+        "t_r": result.indexes.t_r,
+        "duration": sc.duration,
+        "lpv_validity": result.validity,
+        "task_path": result.path_check.to_dict(),
+        "seed": sc.seed,
+        "versions": result.versions,
+        "simulation_wall_s": result.elapsed_s,
+        "resolved_scenario": resolved,
+    })
+
+
+# --- writing ----------------------------------------------------------------------------------
+
+
+def _fresh_sibling(path: Path, suffix: str) -> Path:
+    """A new hidden folder next to ``path`` (created with the user's umask, unlike mkdtemp)."""
+    for _ in range(100):
+        candidate = path.with_name(f".{path.name}.{secrets.token_hex(6)}.{suffix}")
+        try:
+            candidate.mkdir()
+            return candidate
+        except FileExistsError:
+            continue
+    raise ResultsError(f"{path}: cannot create a temporary folder next to it")
+
+
+def check_out_dir(out_dir: Path, *, overwrite: bool = False) -> Path:
+    """Refuse an output path that is a file, or a non-empty folder unless ``overwrite``; creates nothing."""
+    out_dir = Path(out_dir).expanduser().absolute()
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ResultsError(f"{out_dir}: exists and is not a directory")
+    if out_dir.is_dir() and any(out_dir.iterdir()) and not overwrite:
+        raise ResultsError(f"{out_dir}: exists and is not empty; choose another --out or pass --force")
+    return out_dir
+
+
+@contextlib.contextmanager
+def atomic_directory(out_dir: Path, *, overwrite: bool = False) -> Iterator[Path]:
+    """Yield a fresh temporary folder next to ``out_dir``; on success rename it to ``out_dir``.
+
+    On any exception the temporary folder is removed and ``out_dir`` is untouched.
+    An existing non-empty ``out_dir`` is refused unless ``overwrite``, in which case
+    it is replaced only once the new content is complete.
+    """
+    out_dir = check_out_dir(out_dir, overwrite=overwrite)
+    try:
+        out_dir.parent.mkdir(parents=True, exist_ok=True)
+        tmp = _fresh_sibling(out_dir, "tmp")
+    except OSError as err:
+        raise ResultsError(f"{out_dir}: cannot create: {err}") from None
+    try:
+        yield tmp
+        old = None
+        if out_dir.exists():
+            old = out_dir.with_name(f".{out_dir.name}.{secrets.token_hex(6)}.old")
+            os.replace(out_dir, old)
+        os.replace(tmp, out_dir)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+@dataclass(frozen=True)
+class WrittenRun:
+    """Where a run went, the figures written and any non-fatal warnings (e.g. no figures)."""
+
+    path: Path
+    figures: tuple[Path, ...] = ()
+    warnings: tuple[str, ...] = field(default=())
+
+
+def _write_figures(arrays: Mapping, model: Mapping, directory: Path, *, title: str) -> tuple[list[Path], list[str]]:
+    try:
+        from coopmanip.io.figures import write_run_figures
+    except ImportError as err:
+        return [], [f"figures skipped: the figures module is not available ({err})"]
+    try:
+        directory.mkdir(exist_ok=True)
+        paths = write_run_figures(arrays, directory, title=title, model=model)
+        return [Path(p) for p in paths], []
+    except Exception as err:  # a figure is not worth losing a finished run
+        return [], [f"figures skipped: {type(err).__name__}: {err}"]
+
+
+def write_run_files(result, directory: Path, *, figures: bool = True, animation: bool = False) -> WrittenRun:
+    """Write a run's files into an existing (empty) ``directory``; not atomic by itself."""
+    directory = Path(directory)
+    arrays = {k: np.ascontiguousarray(v, dtype=float) for k, v in result.arrays.items() if k in TRAJECTORY_ARRAYS}
+    model = {"plant": model_dict(result.truth), "nominal": model_dict(result.nominal)}
+    summary = summary_dict(result)
+    warnings: list[str] = []
+    fig_paths: list[Path] = []
+    if figures:
+        fig_paths, warnings = _write_figures(arrays, model, directory / FIGURES_DIR, title=result.scenario.name or "run")
+    if animation:
+        try:
+            from coopmanip.io.animation import write_animation
+
+            write_animation(arrays, model, directory / "animation.gif", title=result.scenario.name)
+            summary["animation"] = "animation.gif"
+        except Exception as err:
+            warnings.append(f"animation skipped: {type(err).__name__}: {err}")
+    summary["figures"] = [str(p.relative_to(directory)) for p in fig_paths if p.is_relative_to(directory)]
+    np.savez(directory / TRAJECTORY_FILE, **arrays)
+    write_json(directory / MODEL_FILE, model)
+    write_json(directory / SUMMARY_FILE, summary)
+    return WrittenRun(directory, tuple(fig_paths), tuple(warnings))
+
+
+def write_run(result, out_dir: Path, *, figures: bool = True, overwrite: bool = False,
+              animation: bool = False) -> WrittenRun:
+    """Write a run directory atomically (module docstring); returns where and what."""
+    out_dir = Path(out_dir).expanduser().absolute()
+    with atomic_directory(out_dir, overwrite=overwrite) as tmp:
+        written = write_run_files(result, tmp, figures=figures, animation=animation)
+    return WrittenRun(out_dir, tuple(out_dir / p.relative_to(tmp) for p in written.figures), written.warnings)
+
+
+# --- reading ----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SavedRun:
+    """A run directory read back: summary.json, model.json and the trajectory arrays."""
+
+    path: Path
+    summary: dict
+    model: dict
+    arrays: dict[str, np.ndarray]
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ResultsError(f"{path.parent}: not a run directory (no {path.name})") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ResultsError(f"{path}: cannot read: {err}") from None
+    if not isinstance(data, dict):
+        raise ResultsError(f"{path}: expected a JSON object")
+    return data
+
+
+def load_run(out_dir: Path) -> SavedRun:
+    """Read a run directory written by :func:`write_run` (plain data only, never pickle)."""
+    out_dir = Path(out_dir).expanduser()
+    if not out_dir.is_dir():
+        raise ResultsError(f"{out_dir}: no such run directory")
+    summary = _read_json(out_dir / SUMMARY_FILE)
+    model = _read_json(out_dir / MODEL_FILE)
+    path = out_dir / TRAJECTORY_FILE
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            arrays = {k: np.array(npz[k]) for k in npz.files}
+    except FileNotFoundError:
+        raise ResultsError(f"{out_dir}: not a run directory (no {TRAJECTORY_FILE})") from None
+    except (OSError, ValueError) as err:
+        raise ResultsError(f"{path}: cannot read: {err}") from None
+    missing = [k for k in TRAJECTORY_ARRAYS if k not in arrays]
+    if missing:
+        raise ResultsError(f"{path}: missing arrays {', '.join(missing)} (SPEC §4)")
+    return SavedRun(out_dir, summary, model, arrays)

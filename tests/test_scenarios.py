@@ -1,0 +1,285 @@
+"""Scenarios: bundled files load, run briefly and deterministically; bad ones fail with one clear line."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coopmanip.experiments.build import (
+    TaskPathError,
+    build_experiment,
+    check_task_path,
+    nominal_system,
+    plant_system,
+)
+from coopmanip.experiments.calibration import CalibrationError, calibrate_friction, torque_index_at, with_friction
+from coopmanip.experiments.registry import list_scenarios
+from coopmanip.experiments.run import run_scenario
+from coopmanip.experiments.scenario import (
+    DEFAULT_COULOMB,
+    DEFAULT_VISCOUS,
+    ScenarioError,
+    apply_overrides,
+    bundled_names,
+    load_scenario,
+    parse_scenario,
+)
+from coopmanip.model.uarm2 import uarm2_system
+from coopmanip.synthesis.errors import SynthesisError
+
+BUNDLED = (
+    "uarm2-full-computed-torque", "uarm2-full-game", "uarm2-full-lpv", "uarm2-under-game",
+    "uarm2-under-game-nosqueeze", "uarm2-under-hybrid", "uarm2-under-lpv", "uarm2-under-lpv-nosqueeze",
+)
+#: Brief runs: 50 control periods; quasi-LPV designed on a 2-point grid (seconds, not a minute).
+SHORT = ["simulation.duration=0.05"]
+LPV_FAST = ["controller.grid_points=2"]
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path_factory, monkeypatch):
+    monkeypatch.setenv("COOPMANIP_CACHE", str(tmp_path_factory.getbasetemp() / "synthesis-cache"))
+
+
+def _short(name: str) -> list[str]:
+    return SHORT + (LPV_FAST if "lpv" in name else [])
+
+
+def _write(tmp_path, text: str):
+    path = tmp_path / "case.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def test_every_paper_case_is_bundled_and_listed_with_a_description():
+    assert tuple(bundled_names()) == BUNDLED
+    infos = {i.name: i.description for i in list_scenarios()}
+    assert set(infos) == set(BUNDLED) and all(infos.values())
+
+
+@pytest.mark.parametrize("name", BUNDLED)
+def test_bundled_scenario_loads_with_its_own_name_and_paper_settings(name):
+    sc = load_scenario(name)
+    assert sc.name == name
+    assert sc.underactuated == ("under" in name)
+    assert sc.squeeze.enabled == ("nosqueeze" not in name and "computed-torque" not in name)
+    assert sc.duration == sc.t_r == 5.0  # paper §6: T = 5 s
+    assert sc.simulation.dt == 0.001
+
+
+@pytest.mark.parametrize("name", BUNDLED)
+def test_bundled_scenario_runs_briefly_and_is_bit_for_bit_deterministic(name):
+    sc = load_scenario(name, _short(name))
+    first, second = run_scenario(sc), run_scenario(sc)
+    a, b = first.arrays, second.arrays
+    assert a["t"].shape == (51,)
+    for key in a:
+        assert np.array_equal(a[key], b[key]), key
+    assert np.all(np.isfinite(a["x_o"]))
+    assert first.indexes == second.indexes
+
+
+def test_sensor_noise_is_reproducible_from_the_seed():
+    base = SHORT + ["sensors.q=1e-5", "sensors.h=1e-3"]
+    one = run_scenario(load_scenario("uarm2-under-game", base + ["seed=3"])).arrays
+    two = run_scenario(load_scenario("uarm2-under-game", base + ["seed=3"])).arrays
+    other = run_scenario(load_scenario("uarm2-under-game", base + ["seed=4"])).arrays
+    assert np.array_equal(one["tau"], two["tau"])
+    assert not np.array_equal(one["tau"], other["tau"])
+
+
+# --- overrides --------------------------------------------------------------------------------
+
+
+def test_overrides_take_toml_literals_and_bare_words():
+    sc = load_scenario("uarm2-full-game", ["controller.gamma=3", "simulation.duration=0.1",
+                                           "task.x_end=[0.26, 0.4, 2.0]", "controller.R=[[1,0,0],[0,2,0],[0,0,1]]"])
+    assert sc.controller.gamma == 3.0 and sc.duration == 0.1 and sc.t_r == 0.1  # t_r clipped to the run
+    assert sc.task.x_end == (0.26, 0.4, 2.0)
+    sc = load_scenario("uarm2-full-game", ["controller.kind=lpv", "controller.grid_points=2"])
+    assert sc.controller.kind == "lpv" and sc.controller.grid_points == 2  # a new kind starts afresh
+
+
+def test_game_gamma_override_reaches_the_synthesis():
+    exp = build_experiment(load_scenario("uarm2-full-game", SHORT + ["controller.gamma=3"]))
+    assert exp.synthesis.record["gamma"] == 3.0
+
+
+def test_unknown_override_key_lists_the_allowed_keys():
+    with pytest.raises(ScenarioError) as err:
+        load_scenario("uarm2-full-game", ["controller.gama=3"])
+    assert len(err.value.lines) == 1
+    assert "'gama'" in str(err.value) and "gamma, Q1, Q2, Q12, R" in str(err.value)
+    with pytest.raises(ScenarioError, match="expected dotted.key=value"):
+        apply_overrides({}, ["controller.gamma"])
+
+
+def test_unknown_bundled_name_lists_the_bundled_names():
+    with pytest.raises(ScenarioError) as err:
+        load_scenario("uarm2-full-gmae")
+    assert all(name in str(err.value) for name in BUNDLED)
+
+
+# --- validation errors: one line each, naming the dotted path, the value and what is allowed ---
+
+
+@pytest.mark.parametrize(
+    "body, expected",
+    [
+        ('[controller]\nkind = "game"\ngamm = 3\n', ["controller.gamm", "unknown key", "gamma, Q1"]),
+        ('[controller]\nkind = "game"\ngamma = "four"\n', ["controller.gamma", "valid number", "'four'"]),
+        ('[controller]\nkind = "game"\ngamma = -1\n', ["controller.gamma", "greater than 0", "-1"]),
+        ('[controller]\nkind = "pid"\n', ["controller.kind", "'pid'", "'game'", "'lpv'"]),
+        ('[controller]\nkind = "game"\n[simulation]\ndt = 0.5\n', ["simulation.dt", "less than or equal to 0.1"]),
+        ('[controller]\nkind = "game"\n[plant]\ncoulomb = [0.1, 0.2]\n', ["plant.coulomb", "2 values for 6 joints"]),
+        ('[controller]\nkind = "game"\n[system]\npassive = [[3, 1]]\n', ["system.passive", "[3, 1]", "arms are 1..2"]),
+        ('[controller]\nkind = "game"\n[task]\nx_start = [0.2, 0.35]\n', ["task.x_start", "3 numbers"]),
+        ('[controller]\nkind = "hybrid"\n[squeeze]\nenabled = false\n', ["controller.kind", "squeeze.enabled"]),
+        ('[controller]\nkind = "lpv"\nrho_bound = [0.1, 0.0, 9]\n', ["controller.rho_bound", "> 0"]),
+        ('seed = 1.5\n[controller]\nkind = "game"\n', ["seed", "valid integer", "1.5"]),
+    ],
+)
+def test_invalid_scenario_file_gives_one_clear_line(tmp_path, body, expected):
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(_write(tmp_path, body))
+    assert len(err.value.lines) == 1, err.value.lines
+    for text in expected:
+        assert text in str(err.value)
+    assert str(err.value).startswith(str(tmp_path / "case.toml"))
+
+
+def test_several_problems_give_one_line_each(tmp_path):
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(_write(tmp_path, '[controller]\nkind = "game"\ngamma = 0\nR = "x"\n[task]\nduration = -1\n'))
+    assert len(err.value.lines) == 3
+
+
+def test_invalid_toml_and_missing_file_are_scenario_errors(tmp_path):
+    with pytest.raises(ScenarioError, match="invalid TOML"):
+        load_scenario(_write(tmp_path, "[controller\n"))
+    with pytest.raises(ScenarioError, match="no such file"):
+        load_scenario(tmp_path / "absent.toml")
+
+
+def test_unreachable_task_names_the_time_and_the_arm():
+    sc = load_scenario("uarm2-full-game", SHORT + ["task.x_end=[0.6, 0.4, 0]", "task.duration=0.05"])
+    with pytest.raises(TaskPathError, match=r"t = 0\.\d+ s.*arm \d"):
+        build_experiment(sc)
+
+
+def test_near_singular_task_is_refused_with_the_threshold():
+    sc = load_scenario("uarm2-full-game", SHORT + ["task.min_sigma=0.2"])  # the path keeps only ≈ 0.12
+    with pytest.raises(TaskPathError, match="singular"):
+        build_experiment(sc)
+    check = check_task_path(nominal_system(sc), build_experiment(load_scenario("uarm2-full-game", SHORT)).task,
+                            duration=5.0, min_sigma=0.03)
+    assert min(check.min_sigma) == pytest.approx(0.118, abs=0.002)  # SPEC §1 geometry, uarm2.py docstring
+
+
+def test_infeasible_gamma_is_a_synthesis_error():
+    # game theory needs R < γ² I (SPEC §2): with R = I, γ = 0.9 has no solution.
+    with pytest.raises(SynthesisError, match="R < γ²I"):
+        build_experiment(load_scenario("uarm2-full-game", SHORT + ["controller.gamma=0.9"]))
+
+
+def test_lpv_parameter_set_outside_the_workspace_is_refused_naming_rho_bound():
+    sc = load_scenario("uarm2-full-lpv", SHORT + LPV_FAST + ["controller.rho_bound=[0.1, 0.1, 9]"])
+    with pytest.raises(ScenarioError, match="controller.rho_bound"):
+        build_experiment(sc)
+
+
+# --- what the build makes of a scenario -------------------------------------------------------
+
+
+def test_plant_truth_has_friction_and_parameter_error_and_the_model_does_not():
+    sc = load_scenario("uarm2-under-game")
+    nominal, truth = nominal_system(sc), plant_system(sc)
+    ref = uarm2_system(underactuated=True)
+    for a_nom, a_true, a_ref in zip(nominal.arms, truth.arms, ref.arms):
+        assert a_nom.masses == a_ref.masses and a_nom.viscous == (0.0,) * 3 and a_nom.coulomb == (0.0,) * 3
+        assert np.allclose(a_true.masses, 1.1 * np.asarray(a_ref.masses))
+        assert np.allclose(a_true.inertias, 1.1 * np.asarray(a_ref.inertias))
+        assert a_true.coulomb == (DEFAULT_COULOMB,) * 3 and a_true.viscous == (DEFAULT_VISCOUS,) * 3
+        assert a_true.passive == a_nom.passive == a_ref.passive
+    assert truth.obj.mass == pytest.approx(1.2 * ref.obj.mass)
+    assert truth.obj.inertia == pytest.approx(1.2 * ref.obj.inertia)
+
+
+def test_passive_pairs_and_underactuated_flag_combine():
+    sc = load_scenario("uarm2-full-game", ["system.passive=[[2, 3]]", "system.underactuated=true",
+                                           "squeeze.enabled=false"])
+    assert list(nominal_system(sc).passive) == [True, False, False, False, False, True]
+
+
+def test_explicit_arms_reproduce_the_preset(tmp_path):
+    arm = ("lengths = [0.203, 0.203, 0.203]\nmasses = [0.85, 0.85, 0.625]\ncom = [0.096, 0.096, 0.077]\n"
+           "inertias = [0.0075, 0.0075, 0.006]\n")
+    body = (f'[controller]\nkind = "game"\n[system]\nelbows = [-1, 1]\n[[system.arms]]\nbase = [0, 0, 0]\n{arm}'
+            f'[[system.arms]]\nbase = [0.45, 0, 0]\n{arm}'
+            '[system.object]\nmass = 0.025\ninertia = 2.3e-5\ngrasps = [[-0.046, 0, 90], [0.046, 0, 90]]\n')
+    explicit = nominal_system(load_scenario(_write(tmp_path, body)))
+    preset = uarm2_system()
+    assert explicit.elbows == preset.elbows
+    for a, b in zip(explicit.arms, preset.arms):
+        assert np.allclose(a.base, b.base) and a.lengths == b.lengths and a.masses == b.masses
+    assert np.allclose(explicit.obj.grasps, preset.obj.grasps)  # degrees in TOML, radians inside
+
+
+def test_no_disturbance_means_zero_tau_d():
+    r = run_scenario(load_scenario("uarm2-full-computed-torque", SHORT + ["disturbance.kind=none"]))
+    assert not r.arrays["tau_d"].any()
+    r = run_scenario(load_scenario("uarm2-full-computed-torque", SHORT))
+    assert r.arrays["tau_d"].any()
+
+
+def test_lpv_run_reports_the_rho_and_rate_check():
+    r = run_scenario(load_scenario("uarm2-under-lpv", _short("uarm2-under-lpv")))
+    v = r.validity
+    assert v["ok"] is (v["rho_in_P"]["ok"] and v["rate_within_nu"]["ok"])
+    assert v["rho_in_P"]["bound"] == pytest.approx([0.08, 0.08, np.radians(9.0)])
+    assert r.synthesis.record["certificate"]["passed"]
+    assert run_scenario(load_scenario("uarm2-under-game", SHORT)).validity is None
+
+
+def test_parse_scenario_fills_the_name_only_when_loaded_from_a_file():
+    sc = parse_scenario({"controller": {"kind": "game"}})
+    assert sc.name is None and sc.controller.gamma == 4.0  # paper §6.1 defaults
+
+
+# --- calibration (short horizon: the procedure, not the fitted value) ------------------------
+
+
+def test_calibration_recovers_a_known_friction_level_on_a_short_horizon():
+    sc = load_scenario("uarm2-full-game", ["simulation.duration=1.0"])  # E[τ] rises with c here
+    target = torque_index_at(sc, 0.02)
+    # 1 s is too short to judge stalling against the whole path, hence min_path_fraction=0.
+    fit = calibrate_friction(scenario=sc, target=target, upper=0.01, xtol=1e-9, min_path_fraction=0.0)
+    assert fit.E_tau == pytest.approx(target, rel=1e-6)
+    assert fit.coulomb == pytest.approx(0.02, rel=1e-3)
+    assert fit.viscous == pytest.approx(fit.coulomb)  # the fixed ratio
+    assert "calibrated by coopmanip.experiments.calibration on" in fit.comment()
+    assert len(fit.evaluations) >= 3 and fit.duration == 1.0
+
+
+def test_calibration_refuses_a_fit_that_stalls_the_robot():
+    sc = load_scenario("uarm2-full-game", ["simulation.duration=1.0"])
+    target = torque_index_at(sc, 0.02)  # the object lags: about a quarter of the way after 1 s
+    with pytest.raises(CalibrationError, match="stalls"):
+        calibrate_friction(scenario=sc, target=target, upper=0.01, xtol=1e-6, min_path_fraction=0.9)
+
+
+def test_calibration_fits_the_tracking_index_too():
+    sc = load_scenario("uarm2-full-game", ["simulation.duration=1.0"])
+    target = run_scenario(with_friction(sc, 0.01)).indexes.L2_x
+    fit = calibrate_friction(scenario=sc, index="L2_x", target=target, upper=0.005, xtol=1e-9, min_path_fraction=0.0)
+    assert fit.coulomb == pytest.approx(0.01, rel=1e-3) and fit.index == "L2_x"
+
+
+def test_default_friction_is_the_recorded_calibration():
+    # The plant defaults must still reproduce the fit they were calibrated to (FRICTION_CALIBRATION):
+    # one full-length run of the reference case.
+    from coopmanip.experiments.scenario import FRICTION_CALIBRATION
+
+    assert FRICTION_CALIBRATION["coulomb"] == DEFAULT_COULOMB
+    r = run_scenario(load_scenario(FRICTION_CALIBRATION["scenario"]))
+    assert getattr(r.indexes, FRICTION_CALIBRATION["index"]) == pytest.approx(FRICTION_CALIBRATION["target"], rel=1e-3)
