@@ -448,6 +448,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--target", type=float, default=None, help="value to reach (default: the paper's)")
     overrides(p)
     quiet(p)
+
+    from coopmanip.campaign.cli import add_campaign_parser
+
+    add_campaign_parser(sub)
     return parser
 
 

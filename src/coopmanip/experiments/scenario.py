@@ -438,6 +438,19 @@ class Scenario(_Spec):
     controller: ControllerSpec
     squeeze: SqueezeSpec = SqueezeSpec()
     simulation: SimulationSpec = SimulationSpec()
+    #: ``[uncertainty]`` of robustness campaigns (:mod:`coopmanip.campaign.uncertainty`); ignored by ``run``.
+    uncertainty: dict[str, Any] | None = None
+
+    @model_validator(mode="after")
+    def _uncertainty_table(self):
+        if self.uncertainty is not None:
+            from coopmanip.campaign.uncertainty import UncertaintyError, parse_uncertainty
+
+            try:
+                parse_uncertainty(self.uncertainty)
+            except UncertaintyError as err:
+                raise ValueError("\n".join(err.lines)) from None
+        return self
 
     @model_validator(mode="after")
     def _consistent(self):

@@ -1,0 +1,190 @@
+"""``coopmanip campaign``: parse, load the scenario(s), run one library call, say where the results are.
+
+    coopmanip campaign SCENARIO --samples N [--set k=v ...] [--out DIR] [--workers N]
+                       [--scheduler ADDR] [--chunk-size K] [--compare SCENARIO2 ...] [--seed S]
+
+The uncertainty model is the scenario file's ``[uncertainty]`` table
+(:mod:`coopmanip.campaign.uncertainty`), or :data:`DEFAULT_UNCERTAINTY` when it has
+none; ``--set uncertainty.KEY=VALUE`` changes it like any other scenario key. Other
+``--set`` keys apply to every scenario. Re-running the same command resumes an
+interrupted campaign. Bad input prints one line per problem on stderr (no traceback)
+and exits with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tomllib
+from pathlib import Path
+from typing import Any
+
+__all__ = ["add_campaign_parser", "run", "load_campaign_scenario", "EXIT_USAGE"]
+
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+_PREFIX = "uncertainty."
+
+
+def add_campaign_parser(subparsers) -> argparse.ArgumentParser:
+    """Add the ``campaign`` sub-command to an ``argparse`` sub-parsers object."""
+    p = subparsers.add_parser(
+        "campaign",
+        help="robustness campaign: many perturbed plants under one controller",
+        description="Run (or resume) a robustness campaign: draw perturbed true plants from the scenario's "
+                    "[uncertainty] table, simulate each under the scenario's controller, and write "
+                    "results.parquet, summary.json, summary.md and figures into --out.",
+    )
+    p.add_argument("scenario", help="bundled scenario name or path to a .toml file")
+    p.add_argument("--samples", type=int, required=True, metavar="N", help="number of samples (≥ 1)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario key (dotted, TOML value); uncertainty.* keys change the uncertainty")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="output folder (default: campaign-NAME); an unfinished campaign there is resumed")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="local Dask worker processes (default: the CPU count)")
+    p.add_argument("--scheduler", default=None, metavar="ADDR",
+                   help="address of a running Dask scheduler, e.g. tcp://host:8786; 'inline' runs in this process")
+    p.add_argument("--chunk-size", type=int, default=64, metavar="K", help="samples per task (default 64)")
+    p.add_argument("--compare", nargs="+", default=[], metavar="SCENARIO",
+                   help="more scenarios to run on the same draws, compared sample by sample with the first")
+    p.add_argument("--seed", type=int, default=None, metavar="S", help="campaign seed (default: the scenario's)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar on stderr")
+    p.set_defaults(func=run)
+    return p
+
+
+def _resolve(name_or_path: str) -> Path:
+    from coopmanip.experiments.scenario import ScenarioError, bundled_dir, bundled_names
+
+    path = Path(name_or_path).expanduser()
+    if name_or_path.endswith(".toml") or path.parent != Path(".") or path.is_file():
+        if not path.is_file():
+            raise ScenarioError(f"scenario file {name_or_path!r}: no such file")
+        return path
+    names = bundled_names()
+    if name_or_path not in names:
+        raise ScenarioError(f"unknown scenario {name_or_path!r}; bundled scenarios: {', '.join(names)} "
+                            f"(or give a .toml path)")
+    return bundled_dir() / f"{name_or_path}.toml"
+
+
+def load_campaign_scenario(name_or_path: str, overrides: list[str] = ()) -> tuple[Any, dict | None]:
+    """The scenario and its raw ``[uncertainty]`` table (``None`` if it has none), overrides applied.
+
+    ``uncertainty.*`` overrides change the table; the others go to the scenario loader.
+    """
+    from coopmanip.campaign.uncertainty import DEFAULT_UNCERTAINTY, apply_uncertainty_overrides
+    from coopmanip.experiments.scenario import ScenarioError, apply_overrides, bundled_dir, parse_scenario
+
+    path = _resolve(name_or_path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as err:
+        raise ScenarioError(f"{path}: invalid TOML: {err}") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise ScenarioError(f"{path}: cannot read: {err}") from None
+    data.setdefault("name", path.stem)
+    table = data.pop("uncertainty", None)
+    mine = [o for o in overrides if o.strip().startswith(_PREFIX)]
+    rest = [o for o in overrides if not o.strip().startswith(_PREFIX)]
+    if mine:
+        table = apply_uncertainty_overrides(DEFAULT_UNCERTAINTY if table is None else table, mine)
+    data = apply_overrides(data, rest)
+    source = path.name if path.parent == bundled_dir() else str(path)
+    scenario = parse_scenario(data, source=source + (" (with --set)" if rest else ""))
+    return scenario, table
+
+
+def _check_args(args) -> None:
+    from coopmanip.campaign.runner import CampaignError
+
+    if args.samples < 1:
+        raise CampaignError(f"--samples: must be ≥ 1, got {args.samples}")
+    if args.chunk_size < 1:
+        raise CampaignError(f"--chunk-size: must be ≥ 1, got {args.chunk_size}")
+    if args.workers is not None and args.workers < 1:
+        raise CampaignError(f"--workers: must be ≥ 1, got {args.workers}")
+    if args.seed is not None and args.seed < 0:
+        raise CampaignError(f"--seed: must be ≥ 0, got {args.seed}")
+    if args.workers is not None and args.scheduler is not None:
+        raise CampaignError("--workers: sets the size of a local cluster; leave it out with --scheduler")
+
+
+class _Bar:
+    """A tqdm bar on stderr when it is a terminal (the CLI's only progress output)."""
+
+    def __init__(self, *, enabled: bool = True):
+        self.enabled = enabled and sys.stderr is not None and sys.stderr.isatty()
+        self.bar = None
+        self.label = None
+
+    def __call__(self, *args) -> None:
+        label, done, total = args if len(args) == 3 else (None, *args)
+        if not self.enabled:
+            return
+        from tqdm import tqdm
+
+        if self.bar is None or label != self.label:
+            self.close()
+            self.bar = tqdm(total=total, unit="sample", desc=label or "campaign", file=sys.stderr, leave=False)
+            self.label = label
+        self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the ``campaign`` command; returns the exit status."""
+    from coopmanip.campaign.runner import CampaignError, campaign_inputs, run_campaign, run_comparison
+    from coopmanip.campaign.uncertainty import UncertaintyError, parse_uncertainty
+
+    bar = _Bar(enabled=not getattr(args, "quiet", False))
+    try:
+        _check_args(args)
+        scenario, table = load_campaign_scenario(args.scenario, args.overrides)
+        uncertainty = parse_uncertainty(table)
+        others = [load_campaign_scenario(s, args.overrides)[0] for s in args.compare]
+        seed = scenario.seed if args.seed is None else args.seed
+        name = scenario.name or "campaign"
+        out = args.out if args.out is not None else Path(f"campaign-{name}" + ("-comparison" if others else ""))
+        scheduler = args.scheduler
+        inputs = [campaign_inputs(s) for s in [scenario, *others]]
+        if others:
+            result = run_comparison(inputs, uncertainty, samples=args.samples, seed=seed, out_dir=out,
+                                    chunk_size=args.chunk_size, workers=args.workers, scheduler=scheduler,
+                                    progress=bar)
+            written = out / "comparison.md"
+        else:
+            result = run_campaign(inputs[0], uncertainty, samples=args.samples, seed=seed, out_dir=out,
+                                  chunk_size=args.chunk_size, workers=args.workers, scheduler=scheduler,
+                                  progress=bar)
+            written = out / "summary.md"
+    except KeyboardInterrupt:
+        bar.close()
+        print("coopmanip: error: interrupted; run the same command again to resume", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except (CampaignError, UncertaintyError, ValueError, OSError) as err:
+        bar.close()
+        for line in [ln for ln in str(err).splitlines() if ln.strip()] or [type(err).__name__]:
+            print(f"coopmanip: error: {line}", file=sys.stderr)  # one line per problem, no traceback
+        return EXIT_USAGE
+    bar.close()
+    print(written if result is not None else out)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Stand-alone entry: ``python -m coopmanip.campaign.cli campaign ...``."""
+    parser = argparse.ArgumentParser(prog="coopmanip")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_campaign_parser(sub)
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

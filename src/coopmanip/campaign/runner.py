@@ -1,0 +1,775 @@
+"""Robustness campaigns: many perturbed plants under one controller, in chunks, on Dask.
+
+A campaign draws ``samples`` true plants from an uncertainty model
+(:mod:`coopmanip.campaign.uncertainty`), runs the closed loop of each with the
+compiled batched kernel (:func:`coopmanip.kernels.loop.run_batch`), and keeps the
+indexes of paper §6 per sample. Samples are cut into chunks of ``chunk_size``; each
+chunk is one task (draw its rows, pack, run, return a table), and its table is
+written to disk as soon as it arrives, so memory does not grow with the campaign.
+
+Output folder (a public format; plain data, never pickle):
+
+``campaign.json``
+    the manifest: format, name, seed, samples, chunk size, the uncertainty model, a
+    fingerprint of the packed plant and controller, the horizon, the resolved scenario
+    (when built from one) and software versions.
+``chunks/chunk-NNNNNN.parquet``
+    one file per finished chunk (samples ``NNNNNN·chunk_size …``), written atomically.
+``results.parquet``
+    one row per sample, sorted by ``sample``: ``sample``, ``noise_seed``, the drawn
+    parameters (:func:`coopmanip.campaign.uncertainty.columns`), the sensor σ used
+    (``sensor_q``, ``sensor_dq``, ``sensor_h``), ``status`` (0 finished, 1 a grasp out
+    of reach or a singular arm, 2 non-finite state, 3 a joint speed beyond the
+    divergence limit), ``fail_time`` (s, NaN if finished), and the indexes over
+    ``[0, t_r]`` (NaN where the run diverged): ``L2_x``, ``E_tau``, ``E_h_oS``,
+    ``final_error`` (‖x_o − x_o^d‖ at the end, m and rad mixed), ``rho_ratio_{x,y,phi}``
+    (max |ρ_i| / P's half-width), ``rate_ratio_{x,y,phi}`` (max |ρ̇_i| / ν_i), their
+    maxima ``rho_ratio_max``, ``rate_ratio_max`` and ``lpv_valid`` (both ≤ 1).
+``summary.json``, ``summary.md``, ``figures/*.png``
+    see :mod:`coopmanip.campaign.report`.
+
+**Resume.** Re-running a campaign into the same folder with the same manifest skips
+every chunk whose file is complete (it is never recomputed, never lost); a folder
+holding a different campaign is refused. **Determinism.** Sample ``i`` depends only on
+``(seed, i)``: results do not depend on the chunk size, the number of workers or the
+order chunks finish in.
+
+**Where it runs.** ``scheduler=None`` starts a local Dask cluster of worker processes
+(``workers``, default the CPU count; one thread each, and one numba thread per task
+so cores are not oversubscribed); ``"tcp://host:port"`` uses a running cluster;
+a ``distributed.Client`` is used as given; ``"inline"`` runs the chunks one after the
+other in this process with numba's threads (no Dask). A failing chunk is retried
+``retries`` times. Local worker processes are spawned: a script that starts a local
+cluster needs the usual ``if __name__ == "__main__":`` guard. A remote cluster's
+workers need coopmanip installed (tasks are plain values and the module's functions).
+Only one process may write to a campaign folder at a time.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import hashlib
+import json
+import logging
+import math
+import os
+import platform
+import secrets
+import threading
+import time
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any, Callable, Iterator, Sequence
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+import coopmanip
+from coopmanip.campaign.uncertainty import (
+    SENSOR_FIELDS,
+    UncertaintyError,
+    UncertaintySpec,
+    apply,
+    columns,
+    draw,
+    sensor_sigmas,
+)
+from coopmanip.controllers.cooperative import CooperativeController
+from coopmanip.model.system import CooperativeSystem
+from coopmanip.plant import Plant, WindowedSineDisturbance
+from coopmanip.simulation import SensorNoise
+
+__all__ = [
+    "CampaignError",
+    "CampaignInputs",
+    "CampaignResult",
+    "ComparisonResult",
+    "SampleCase",
+    "ChunkJob",
+    "FORMAT",
+    "MANIFEST_FILE",
+    "RESULTS_FILE",
+    "SUMMARY_FILE",
+    "CHUNKS_DIR",
+    "INDEX_COLUMNS",
+    "PAPER_RHO_BOUND",
+    "PAPER_RATE_BOUND",
+    "CONNECT_TIMEOUT_S",
+    "campaign_inputs",
+    "chunk_job",
+    "pack_rows",
+    "simulate_rows",
+    "run_chunk",
+    "run_campaign",
+    "run_comparison",
+    "sample_case",
+    "read_results",
+]
+
+FORMAT = "coopmanip-campaign/1"
+MANIFEST_FILE, RESULTS_FILE, SUMMARY_FILE, CHUNKS_DIR = "campaign.json", "results.parquet", "summary.json", "chunks"
+#: Seconds to wait for a remote scheduler before giving up.
+CONNECT_TIMEOUT_S = 5.0
+#: The paper's validity set of the quasi-LPV design (§6.1), SI units: the reference for
+#: the ρ/ν check when the controller is not quasi-LPV (it has no set of its own).
+PAPER_RHO_BOUND = (0.1, 0.1, math.radians(9.0))
+PAPER_RATE_BOUND = (0.06, 0.06, math.radians(6.0))
+
+#: Index columns of ``results.parquet`` (NaN where a run diverged).
+INDEX_COLUMNS = ("L2_x", "E_tau", "E_h_oS", "final_error", "rho_ratio_x", "rho_ratio_y", "rho_ratio_phi",
+                 "rate_ratio_x", "rate_ratio_y", "rate_ratio_phi", "rho_ratio_max", "rate_ratio_max")
+
+_KERNEL_LOCK = threading.Lock()  # numba's parallel kernels: one caller per process at a time
+
+
+class CampaignError(ValueError):
+    """A campaign that cannot run: bad options, an unreachable cluster, another campaign's folder."""
+
+
+# --- inputs -----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CampaignInputs:
+    """What a campaign perturbs and runs: the nominal controller and the base truth.
+
+    ``system`` is the base true system (the scenario's plant: its parameter error and
+    friction), ``disturbance`` the base joint disturbance (``None``: none), ``t_r`` the
+    index horizon (a multiple of ``dt``), ``sensors`` the base sensor noise.
+    ``rho_bound`` / ``rate_bound`` are the quasi-LPV validity set P, ν (SI) the ρ/ν
+    check is made against.
+    """
+
+    controller: CooperativeController
+    system: CooperativeSystem
+    disturbance: WindowedSineDisturbance | None
+    dt: float
+    duration: float
+    t_r: float
+    sensors: SensorNoise = SensorNoise()
+    name: str = "campaign"
+    rho_bound: tuple[float, float, float] = PAPER_RHO_BOUND
+    rate_bound: tuple[float, float, float] = PAPER_RATE_BOUND
+    substeps: int = 1
+    max_speed: float = 50.0
+    scenario: dict | None = field(default=None, compare=False)
+
+
+def campaign_inputs(scenario) -> CampaignInputs:
+    """Build the campaign inputs of a scenario (:mod:`coopmanip.experiments.scenario`).
+
+    The nominal controller is designed once on the nominal model; the base truth is the
+    scenario's plant. Raises the builder's errors (``TaskPathError``,
+    ``SynthesisError``, ``ScenarioError``) with their messages.
+    """
+    from coopmanip.experiments.build import (
+        build_controller,
+        build_disturbance,
+        build_task,
+        check_task_path,
+        lpv_bounds,
+        nominal_system,
+        plant_system,
+        synthesize,
+    )
+
+    nominal = nominal_system(scenario)
+    truth = plant_system(scenario, nominal)
+    task = build_task(scenario)
+    check_task_path(nominal, task, duration=scenario.duration, min_sigma=scenario.task.min_sigma)
+    controller = build_controller(scenario, nominal, task, synthesize(scenario, nominal, task))
+    disturbance = build_disturbance(scenario, truth)
+    bounds = lpv_bounds(scenario)
+    rho, rate = (PAPER_RHO_BOUND, PAPER_RATE_BOUND) if bounds is None else (tuple(bounds[0]), tuple(bounds[1]))
+    s = scenario.sensors
+    return CampaignInputs(
+        controller=controller, system=truth, disturbance=disturbance, dt=scenario.simulation.dt,
+        duration=scenario.duration, t_r=scenario.t_r, sensors=SensorNoise(q=s.q, dq=s.dq, h=s.h),
+        name=scenario.name or "campaign", rho_bound=tuple(map(float, rho)),
+        rate_bound=tuple(map(float, rate)), scenario=scenario.resolved(),
+    )
+
+
+def _zero_disturbance(n_q: int) -> WindowedSineDisturbance:
+    return WindowedSineDisturbance((0.0,) * n_q, (0.0,) * n_q, (0.0,) * n_q, center=0.0, width=1.0)
+
+
+# --- one chunk --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ChunkJob:
+    """Everything a chunk task needs, as plain values (sent once to every worker)."""
+
+    uncertainty: UncertaintySpec
+    seed: int
+    base_system: CooperativeSystem
+    base_disturbance: WindowedSineDisturbance
+    base_sensors: tuple[float, float, float]
+    Pn: np.ndarray
+    ci: np.ndarray
+    cf: np.ndarray
+    Xb: np.ndarray
+    x0: np.ndarray
+    q0: np.ndarray
+    dt: float
+    steps: int
+    r_steps: int
+    substeps: int
+    max_speed: float
+    rho_bound: np.ndarray
+    rate_bound: np.ndarray
+    numba_threads: int | None = None  # None: numba's default
+
+    @property
+    def m(self) -> int:
+        return self.base_system.m
+
+    @property
+    def t_r(self) -> float:
+        return self.r_steps * self.dt
+
+    def fingerprint(self) -> str:
+        """SHA-256 of the packed plant, controller, horizon and base noise (resume check)."""
+        from coopmanip.kernels.pack import pack_system
+
+        h = hashlib.sha256()
+        for a in (self.Pn, self.ci, self.cf, self.Xb, pack_system(self.base_system), self.base_disturbance.vector(),
+                  np.asarray(self.base_sensors, float), self.x0, self.q0, self.rho_bound, self.rate_bound,
+                  np.array([self.dt, self.max_speed]), np.array([self.steps, self.r_steps, self.substeps])):
+            a = np.ascontiguousarray(a)
+            h.update(str((a.dtype.str, a.shape)).encode())
+            h.update(a.tobytes())
+        return h.hexdigest()
+
+
+def chunk_job(inputs: CampaignInputs, uncertainty: UncertaintySpec, seed: int, *,
+              numba_threads: int | None = None) -> ChunkJob:
+    """Pack ``inputs`` once for :func:`run_chunk` (checks the horizon against ``dt``)."""
+    from coopmanip.kernels.pack import pack_controller, pack_system
+
+    ctrl = inputs.controller
+    dt = float(inputs.dt)
+    if not math.isclose(dt, ctrl.dt, rel_tol=1e-12):
+        raise CampaignError(f"dt: {dt:g} s differs from the controller's sampling period {ctrl.dt:g} s")
+    steps = int(round(inputs.duration / dt))
+    r_steps = int(round(inputs.t_r / dt))
+    if steps < 1:
+        raise CampaignError(f"duration: {inputs.duration:g} s is shorter than one control period {dt:g} s")
+    if not 1 <= r_steps <= steps or not math.isclose(r_steps * dt, inputs.t_r, rel_tol=1e-9):
+        raise CampaignError(f"t_r: {inputs.t_r:g} s must be a multiple of dt = {dt:g} s within the run "
+                            f"(0, {inputs.duration:g} s]")
+    system = inputs.system
+    dist = inputs.disturbance if inputs.disturbance is not None else _zero_disturbance(system.n_q)
+    if not isinstance(dist, WindowedSineDisturbance):
+        raise CampaignError(f"disturbance: the batched kernel needs a WindowedSineDisturbance, got "
+                            f"{type(dist).__name__}")
+    if ctrl.system.m != system.m or ctrl.system.n_q != system.n_q:
+        raise CampaignError("system: the true system and the controller's model have different arms")
+    pack_system(system)  # refuses what the compiled plant cannot take, before any task starts
+    ci, cf, Xb = pack_controller(ctrl)
+    x0 = np.asarray(ctrl.task.reference(0.0)[0], dtype=float)
+    q0 = Plant(system).initial_state(x0).q  # elbow-branch hint; each plant solves its own joints
+    s = inputs.sensors
+    return ChunkJob(
+        uncertainty=uncertainty, seed=int(seed), base_system=system, base_disturbance=dist,
+        base_sensors=(float(s.q), float(s.dq), float(s.h)), Pn=pack_system(ctrl.system), ci=ci, cf=cf, Xb=Xb,
+        x0=x0, q0=np.asarray(q0, float), dt=dt, steps=steps, r_steps=r_steps, substeps=int(inputs.substeps),
+        max_speed=float(inputs.max_speed), rho_bound=np.asarray(inputs.rho_bound, float),
+        rate_bound=np.asarray(inputs.rate_bound, float), numba_threads=numba_threads,
+    )
+
+
+def simulate_rows(job: ChunkJob, Pt: np.ndarray, dist: np.ndarray, sigmas: np.ndarray,
+                  seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``run_batch`` over the rows, one call per distinct sensor-noise σ (the kernel takes one)."""
+    from coopmanip.kernels.loop import N_INDEX, run_batch
+
+    B = Pt.shape[0]
+    index = np.zeros((B, N_INDEX))
+    status = np.zeros(B, dtype=np.int64)
+    fail_step = np.zeros(B, dtype=np.int64)
+    groups, inverse = np.unique(sigmas, axis=0, return_inverse=True)
+    inverse = np.asarray(inverse).reshape(-1)
+    with _KERNEL_LOCK, _numba_threads(job.numba_threads):
+        for g, scale in enumerate(groups):
+            rows = np.flatnonzero(inverse == g)
+            idx = np.zeros((rows.size, N_INDEX))
+            st = np.zeros(rows.size, dtype=np.int64)
+            fs = np.zeros(rows.size, dtype=np.int64)
+            run_batch(np.ascontiguousarray(Pt[rows]), job.Pn, job.m, job.ci, job.cf, job.Xb,
+                      np.ascontiguousarray(dist[rows]), job.x0, job.q0, job.dt, job.steps, job.substeps,
+                      job.r_steps, job.max_speed, job.rho_bound, job.rate_bound, np.ascontiguousarray(scale),
+                      np.ascontiguousarray(seeds[rows]), idx, st, fs)
+            index[rows], status[rows], fail_step[rows] = idx, st, fs
+    return index, status, fail_step
+
+
+@contextlib.contextmanager
+def _numba_threads(n: int | None) -> Iterator[None]:
+    if n is None:
+        yield
+        return
+    import numba
+
+    before = numba.get_num_threads()
+    numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)
+
+
+def _index_columns(job: ChunkJob, index: np.ndarray, status: np.ndarray, fail_step: np.ndarray) -> dict:
+    from coopmanip.kernels.loop import IX_EHOS, IX_ETAU, IX_FINAL_ERR, IX_L2SQ, IX_RATE, IX_RHO
+
+    ok = status == 0
+    nan = np.where(ok, 1.0, np.nan)
+    rho = index[:, IX_RHO: IX_RHO + 3] * nan[:, None]
+    rate = index[:, IX_RATE: IX_RATE + 3] * nan[:, None]
+    rho_max, rate_max = rho.max(axis=1), rate.max(axis=1)
+    valid = pa.array(np.where(ok, (rho_max <= 1.0) & (rate_max <= 1.0), False), mask=~ok)
+    return {
+        "status": status.astype(np.int64),
+        "fail_time": np.where(ok, np.nan, fail_step * job.dt),
+        "L2_x": np.sqrt(index[:, IX_L2SQ] / job.t_r) * nan,
+        "E_tau": index[:, IX_ETAU] * nan,
+        "E_h_oS": index[:, IX_EHOS] * nan,
+        "final_error": index[:, IX_FINAL_ERR] * nan,
+        "rho_ratio_x": rho[:, 0], "rho_ratio_y": rho[:, 1], "rho_ratio_phi": rho[:, 2],
+        "rate_ratio_x": rate[:, 0], "rate_ratio_y": rate[:, 1], "rate_ratio_phi": rate[:, 2],
+        "rho_ratio_max": rho_max, "rate_ratio_max": rate_max,
+        "lpv_valid": valid,
+    }
+
+
+def pack_rows(job: ChunkJob, table: pa.Table) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Kernel inputs of drawn rows: true plants ``Pt``, disturbances, sensor σ and noise seeds."""
+    from coopmanip.kernels.pack import pack_system
+
+    rows = table.to_pylist()
+    B = len(rows)
+    Pt = np.empty((B, job.Pn.size))
+    dist = np.empty((B, job.base_disturbance.vector().size))
+    sigmas = np.empty((B, 3))
+    for b, row in enumerate(rows):
+        system, disturbance = apply(row, job.base_system, job.base_disturbance)
+        Pt[b] = pack_system(system)
+        dist[b] = disturbance.vector()
+        sigmas[b] = sensor_sigmas(row, job.base_sensors)
+    return Pt, dist, sigmas, table.column("noise_seed").to_numpy()
+
+
+def run_chunk(job: ChunkJob, start: int, stop: int) -> pa.Table:
+    """Samples ``start … stop − 1``: draw, perturb, pack, run the batch; one table row each."""
+    table = draw(job.uncertainty, stop - start, job.seed, start, arms=job.m)
+    Pt, dist, sigmas, seeds = pack_rows(job, table)
+    index, status, fail_step = simulate_rows(job, Pt, dist, sigmas, seeds)
+    for j, name in enumerate(SENSOR_FIELDS):
+        if name not in table.column_names:
+            table = table.append_column(name, pa.array(sigmas[:, j]))
+    for name, values in _index_columns(job, index, status, fail_step).items():
+        table = table.append_column(name, values if isinstance(values, pa.Array) else pa.array(values))
+    return table
+
+
+# --- replaying one sample ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SampleCase:
+    """One campaign sample as a single run: ``simulate(plant, controller, duration,
+    sensors=sensors, seed=noise_seed)`` reproduces its row."""
+
+    plant: Plant
+    sensors: SensorNoise
+    noise_seed: int
+    row: dict
+
+
+def sample_case(inputs: CampaignInputs, uncertainty: UncertaintySpec, seed: int, sample: int) -> SampleCase:
+    """The plant, sensors and noise seed of sample ``sample`` of the campaign ``seed``."""
+    row = draw(uncertainty, 1, seed, sample, arms=inputs.system.m).to_pylist()[0]
+    base = inputs.disturbance if inputs.disturbance is not None else _zero_disturbance(inputs.system.n_q)
+    system, disturbance = apply(row, inputs.system, base)
+    s = inputs.sensors
+    q, dq, h = sensor_sigmas(row, (s.q, s.dq, s.h))
+    plant = Plant(system, disturbance=disturbance, substeps=inputs.substeps, max_speed=inputs.max_speed)
+    return SampleCase(plant, SensorNoise(q=q, dq=dq, h=h), int(row["noise_seed"]), row)
+
+
+# --- files ------------------------------------------------------------------------------------
+
+
+def _tmp_sibling(path: Path) -> Path:
+    return path.with_name(f".{path.stem}.{secrets.token_hex(4)}.tmp{path.suffix}")
+
+
+@contextlib.contextmanager
+def _atomic(path: Path) -> Iterator[Path]:
+    """A temporary path next to ``path``, moved onto it on success, removed on failure."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _tmp_sibling(path)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def _write_json(path: Path, data: Any) -> None:
+    with _atomic(path) as tmp:
+        tmp.write_text(json.dumps(_jsonable(data), indent=2, allow_nan=False) + "\n", encoding="utf-8")
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    return obj
+
+
+def _chunk_path(out_dir: Path, c: int) -> Path:
+    return out_dir / CHUNKS_DIR / f"chunk-{c:06d}.parquet"
+
+
+def _complete(path: Path, rows: int) -> bool:
+    try:
+        return pq.read_metadata(path).num_rows == rows
+    except (OSError, pa.ArrowException):
+        return False
+
+
+def _versions() -> dict[str, str | None]:
+    out: dict[str, str | None] = {"python": platform.python_version(), "coopmanip": coopmanip.__version__}
+    for name in ("numpy", "scipy", "numba", "dask", "distributed", "pyarrow", "pydantic"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+_MANIFEST_KEYS = ("format", "seed", "samples", "chunk_size", "uncertainty", "inputs")
+
+
+def _manifest(inputs: CampaignInputs, job: ChunkJob, uncertainty: UncertaintySpec, samples: int,
+              chunk_size: int) -> dict:
+    return {
+        "format": FORMAT,
+        "name": inputs.name,
+        "seed": job.seed,
+        "samples": samples,
+        "chunk_size": chunk_size,
+        "uncertainty": uncertainty.model_dump(mode="json", exclude_none=True),
+        "inputs": {
+            "fingerprint": job.fingerprint(),
+            "controller": inputs.controller.name,
+            "law": type(inputs.controller.law).__name__,
+            "dt": job.dt,
+            "duration": job.steps * job.dt,
+            "t_r": job.t_r,
+            "sensors": list(job.base_sensors),
+            "rho_bound": job.rho_bound.tolist(),
+            "rate_bound": job.rate_bound.tolist(),
+            "substeps": job.substeps,
+            "max_speed": job.max_speed,
+        },
+        "columns": columns(uncertainty, arms=job.m),
+        "scenario": inputs.scenario,
+        "versions": _versions(),
+    }
+
+
+def _check_manifest(path: Path, new: dict) -> None:
+    try:
+        old = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as err:
+        raise CampaignError(f"{path}: cannot read the manifest ({err}); use another --out or delete the folder")
+    diffs = [k for k in _MANIFEST_KEYS if _jsonable(old.get(k)) != _jsonable(new.get(k))]
+    if diffs:
+        detail = "; ".join(
+            f"{k}: here {json.dumps(_jsonable(old.get(k)))[:80]}, asked {json.dumps(_jsonable(new.get(k)))[:80]}"
+            if k != "inputs" else "inputs: another plant, controller or horizon" for k in diffs)
+        raise CampaignError(f"{path.parent}: holds another campaign ({detail}); use another output folder, "
+                            f"or delete this one to start again")
+
+
+def read_results(out_dir: Path | str, columns: Sequence[str] | None = None) -> pa.Table:
+    """``results.parquet`` of a finished campaign (optionally only some columns)."""
+    path = Path(out_dir) / RESULTS_FILE
+    if not path.is_file():
+        raise CampaignError(f"{path}: no such file; is the campaign finished?")
+    return pq.read_table(path, columns=list(columns) if columns is not None else None)
+
+
+def _assemble(out_dir: Path, n_chunks: int) -> Path:
+    """Concatenate the chunk files in order (each holds consecutive samples) into results.parquet."""
+    final = out_dir / RESULTS_FILE
+    with _atomic(final) as tmp:
+        writer = None
+        try:
+            for c in range(n_chunks):
+                table = pq.read_table(_chunk_path(out_dir, c))
+                table = table.sort_by("sample")
+                if writer is None:
+                    writer = pq.ParquetWriter(tmp, table.schema)
+                writer.write_table(table)
+        finally:
+            if writer is not None:
+                writer.close()
+    return final
+
+
+# --- execution --------------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def _backend(workers: int | None, scheduler) -> Iterator[Any]:
+    """``"inline"``, or a ``distributed.Client`` (a local cluster, an address, or the one given)."""
+    if isinstance(scheduler, str) and scheduler == "inline":
+        yield "inline"
+        return
+    from distributed import Client, LocalCluster
+
+    if isinstance(scheduler, Client):
+        yield scheduler
+        return
+    if scheduler is None:
+        n = workers or os.cpu_count() or 1
+        try:
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                                   silence_logs=logging.ERROR)
+        except RuntimeError as err:
+            raise CampaignError(
+                f"local Dask cluster: cannot start {n} worker processes ({err}); a script must call "
+                f"run_campaign under `if __name__ == \"__main__\":` (workers are spawned), or use scheduler='inline'"
+            ) from None
+        with cluster, Client(cluster, set_as_default=False) as client:
+            yield client
+        return
+    if not isinstance(scheduler, str):
+        raise CampaignError(f"scheduler: expected 'tcp://host:port', 'inline' or a distributed.Client, got "
+                            f"{type(scheduler).__name__}")
+    try:
+        client = Client(scheduler, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as err:
+        reason = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise CampaignError(f"scheduler {scheduler}: cannot connect within {CONNECT_TIMEOUT_S:g} s ({reason})") \
+            from None
+    try:
+        yield client
+    finally:
+        client.close()
+
+
+def _chunk_failed(c: int, a: int, b: int, retries: int, err: BaseException) -> CampaignError:
+    return CampaignError(f"chunk {c} (samples {a}–{b - 1}) failed after {retries + 1} attempts: "
+                         f"{type(err).__name__}: {err}")
+
+
+def _execute(backend, job: ChunkJob, todo: list[tuple[int, int, int]], retries: int,
+             on_done: Callable[[int, int, int, pa.Table], None]) -> None:
+    if backend == "inline":
+        for c, a, b in todo:
+            for attempt in range(retries + 1):
+                try:
+                    table = run_chunk(job, a, b)
+                    break
+                except Exception as err:  # noqa: BLE001  (retried, then reported with its cause)
+                    if attempt == retries:
+                        raise _chunk_failed(c, a, b, retries, err) from err
+            on_done(c, a, b, table)
+        return
+    from distributed import as_completed
+
+    client = backend
+    job = dataclasses.replace(job, numba_threads=1)  # one task per worker thread: no oversubscription
+    [job_future] = client.scatter([job], broadcast=True, hash=False)
+    token = secrets.token_hex(4)
+    futures = {client.submit(run_chunk, job_future, a, b, key=f"coopmanip-chunk-{token}-{c}", retries=retries):
+               (c, a, b) for c, a, b in todo}
+    try:
+        for fut in as_completed(list(futures), loop=client.loop):
+            c, a, b = futures[fut]
+            if fut.status == "error":
+                raise _chunk_failed(c, a, b, retries, fut.exception())
+            table = fut.result()
+            fut.release()
+            on_done(c, a, b, table)
+    finally:
+        for fut in futures:
+            if not fut.done():
+                fut.cancel()
+        job_future.release()
+
+
+# --- campaigns --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CampaignResult:
+    """A finished campaign: its folder, summary and which chunks this call computed."""
+
+    out_dir: Path
+    results: Path
+    summary: dict
+    computed: tuple[int, ...]
+    skipped: tuple[int, ...]
+    elapsed_s: float
+
+
+def _check_options(samples, chunk_size, seed, workers, scheduler=None) -> None:
+    def whole(v):
+        return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+    if not whole(samples) or samples < 1:
+        raise CampaignError(f"samples: must be a whole number ≥ 1, got {samples!r}")
+    if not whole(chunk_size) or chunk_size < 1:
+        raise CampaignError(f"chunk_size: must be a whole number ≥ 1, got {chunk_size!r}")
+    if not whole(seed) or seed < 0:
+        raise CampaignError(f"seed: must be a whole number ≥ 0, got {seed!r}")
+    if workers is not None and (not whole(workers) or workers < 1):
+        raise CampaignError(f"workers: must be a whole number ≥ 1, got {workers!r}")
+    if workers is not None and scheduler is not None:
+        raise CampaignError("workers: sets the size of a local cluster; leave it out with a scheduler")
+
+
+def run_campaign(
+    inputs: CampaignInputs,
+    uncertainty: UncertaintySpec,
+    *,
+    samples: int,
+    seed: int,
+    out_dir: Path | str,
+    chunk_size: int = 64,
+    workers: int | None = None,
+    scheduler=None,
+    progress: Callable[[int, int], None] | None = None,
+    retries: int = 2,
+    report: bool = True,
+) -> CampaignResult:
+    """Run (or resume) a campaign into ``out_dir``; see the module docstring.
+
+    ``progress(done, total)`` is called with sample counts as chunks finish. With
+    ``report`` the figures and ``summary.md`` are written too
+    (:func:`coopmanip.campaign.report.write_report`). Raises :class:`CampaignError`.
+    """
+    from coopmanip.campaign import report as report_mod
+
+    start_time = time.perf_counter()
+    _check_options(samples, chunk_size, seed, workers, scheduler)
+    if not isinstance(uncertainty, UncertaintySpec):
+        raise UncertaintyError("uncertainty: expected an UncertaintySpec (parse_uncertainty)")
+    out_dir = Path(out_dir)
+    job = chunk_job(inputs, uncertainty, seed)
+    manifest = _manifest(inputs, job, uncertainty, int(samples), int(chunk_size))
+    manifest_path = out_dir / MANIFEST_FILE
+    if manifest_path.exists():
+        _check_manifest(manifest_path, manifest)
+    else:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        _write_json(manifest_path, manifest)
+    chunk_dir = out_dir / CHUNKS_DIR
+    chunk_dir.mkdir(exist_ok=True)
+    for stale in chunk_dir.glob(".*.tmp.parquet"):  # left by an interrupted write
+        stale.unlink(missing_ok=True)
+    chunks = [(c, a, min(a + chunk_size, samples)) for c, a in enumerate(range(0, samples, chunk_size))]
+    skipped = tuple(c for c, a, b in chunks if _complete(_chunk_path(out_dir, c), b - a))
+    todo = [ch for ch in chunks if ch[0] not in set(skipped)]
+    done = sum(b - a for c, a, b in chunks if c in set(skipped))
+    computed: list[int] = []
+    if progress is not None:
+        progress(done, samples)
+
+    def on_done(c: int, a: int, b: int, table: pa.Table) -> None:
+        nonlocal done
+        with _atomic(_chunk_path(out_dir, c)) as tmp:
+            pq.write_table(table, tmp)
+        computed.append(c)
+        done += b - a
+        if progress is not None:
+            progress(done, samples)
+
+    if todo:
+        with _backend(workers, scheduler) as backend:
+            _execute(backend, job, todo, int(retries), on_done)
+    results = _assemble(out_dir, len(chunks))
+    summary = report_mod.summarize(pq.read_table(results, columns=list(report_mod.SUMMARY_COLUMNS)))
+    summary = {"name": inputs.name, "format": FORMAT, "seed": job.seed, "samples": samples, "t_r": job.t_r,
+               "controller": manifest["inputs"]["law"], "uncertainty": manifest["uncertainty"], **summary,
+               "versions": manifest["versions"]}
+    _write_json(out_dir / SUMMARY_FILE, summary)
+    if report:
+        report_mod.write_report(out_dir, summary, title=inputs.name)
+    return CampaignResult(out_dir, results, summary, tuple(sorted(computed)), skipped,
+                          time.perf_counter() - start_time)
+
+
+@dataclass(frozen=True)
+class ComparisonResult:
+    """Several controllers on the same draws: one campaign each, and the paired comparison."""
+
+    out_dir: Path
+    campaigns: dict[str, CampaignResult]
+    comparison: dict
+
+
+def run_comparison(
+    inputs: Sequence[CampaignInputs],
+    uncertainty: UncertaintySpec,
+    *,
+    samples: int,
+    seed: int,
+    out_dir: Path | str,
+    chunk_size: int = 64,
+    workers: int | None = None,
+    scheduler=None,
+    progress: Callable[[str, int, int], None] | None = None,
+    retries: int = 2,
+) -> ComparisonResult:
+    """One campaign per inputs (``out_dir/NAME``) on identical draws, then the paired table.
+
+    Every campaign uses the same ``uncertainty`` and ``seed``, so sample ``i`` is the
+    same perturbation for every controller (paired samples); the first inputs are the
+    baseline of the differences (:func:`coopmanip.campaign.report.compare`).
+    """
+    from coopmanip.campaign import report as report_mod
+
+    inputs = list(inputs)
+    if len(inputs) < 2:
+        raise CampaignError("compare: needs at least two scenarios")
+    arms = {i.system.m for i in inputs}
+    if len(arms) != 1:
+        raise CampaignError(f"compare: the scenarios have different numbers of arms ({sorted(arms)}); "
+                            f"paired draws need the same system shape")
+    names: list[str] = []
+    for i in inputs:
+        name, k = i.name, 2
+        while name in names:
+            name, k = f"{i.name}-{k}", k + 1
+        names.append(name)
+    _check_options(samples, chunk_size, seed, workers, scheduler)
+    out_dir = Path(out_dir)
+    results: dict[str, CampaignResult] = {}
+    with _backend(workers, scheduler) as backend:
+        for name, inp in zip(names, inputs):
+            cb = None if progress is None else (lambda d, t, _n=name: progress(_n, d, t))
+            results[name] = run_campaign(inp, uncertainty, samples=samples, seed=seed, out_dir=out_dir / name,
+                                         chunk_size=chunk_size, scheduler=backend, progress=cb, retries=retries)
+    comparison = report_mod.write_comparison(out_dir, {n: r.results for n, r in results.items()})
+    return ComparisonResult(out_dir, results, comparison)
