@@ -226,7 +226,7 @@ def _cmd_synthesize(args) -> int:
                 f"{default_cache_dir()})", args.quiet)
     result = synthesize(scenario, nominal, task)
     print("\n".join(_synthesis_lines(scenario.name, result.record) + _lpv_gain_at_zero(result)))
-    print(f"  task path: smallest arm-Jacobian singular value "
+    print("  task path: smallest arm-Jacobian singular value "
           + ", ".join(f"arm {i + 1} {s:.3g} (t = {t:.2f} s)" for i, (s, t) in enumerate(zip(path.min_sigma, path.at_time)))
           + f"; threshold {path.threshold:g}")
     return EXIT_OK

@@ -20,17 +20,16 @@ Files (all written atomically, figures on their own Agg canvas):
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
-import os
-import secrets
 from pathlib import Path
-from typing import Any, Iterator, Mapping
+from typing import Any, Mapping
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
+
+from coopmanip.io.atomic import atomic_file
 
 __all__ = [
     "REPORT_INDEXES",
@@ -103,21 +102,8 @@ def summarize(table: pa.Table) -> dict[str, Any]:
 # --- files ------------------------------------------------------------------------------------
 
 
-@contextlib.contextmanager
-def _atomic(path: Path) -> Iterator[Path]:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{secrets.token_hex(4)}.tmp{path.suffix}")
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
 def _write_text(path: Path, text: str) -> None:
-    with _atomic(path) as tmp:
+    with atomic_file(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
 
 
@@ -131,7 +117,7 @@ def _figure(ncols: int, nrows: int, size: tuple[float, float]):
 
 
 def _save(fig, path: Path) -> Path:
-    with _atomic(path) as tmp:
+    with atomic_file(path) as tmp:
         fig.savefig(tmp, format="png", dpi=_DPI)
     return path
 
@@ -254,7 +240,7 @@ def write_comparison(out_dir: Path | str, results: Mapping[str, Path | str]) -> 
     out_dir = Path(out_dir)
     tables = {n: pq.read_table(p, columns=list(SUMMARY_COLUMNS)) for n, p in results.items()}
     comp = compare(tables)
-    with _atomic(out_dir / COMPARISON_JSON) as tmp:
+    with atomic_file(out_dir / COMPARISON_JSON) as tmp:
         tmp.write_text(json.dumps(_finite(comp), indent=2, allow_nan=False) + "\n", encoding="utf-8")
     base = comp["baseline"]
     lines = ["# Paired comparison on identical draws", "",

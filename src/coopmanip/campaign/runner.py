@@ -78,6 +78,7 @@ from coopmanip.campaign.uncertainty import (
     sensor_sigmas,
 )
 from coopmanip.controllers.cooperative import CooperativeController
+from coopmanip.io.atomic import atomic_file
 from coopmanip.model.system import CooperativeSystem
 from coopmanip.plant import Plant, WindowedSineDisturbance
 from coopmanip.simulation import SensorNoise
@@ -324,7 +325,14 @@ def _numba_threads(n: int | None) -> Iterator[None]:
 
 
 def _index_columns(job: ChunkJob, index: np.ndarray, status: np.ndarray, fail_step: np.ndarray) -> dict:
-    from coopmanip.kernels.loop import IX_EHOS, IX_ETAU, IX_FINAL_ERR, IX_L2SQ, IX_RATE, IX_RHO
+    from coopmanip.kernels.loop import (
+        IX_EHOS,
+        IX_ETAU,
+        IX_FINAL_ERR,
+        IX_L2SQ,
+        IX_RATE,
+        IX_RHO,
+    )
 
     ok = status == 0
     nan = np.where(ok, 1.0, np.nan)
@@ -404,26 +412,8 @@ def sample_case(inputs: CampaignInputs, uncertainty: UncertaintySpec, seed: int,
 # --- files ------------------------------------------------------------------------------------
 
 
-def _tmp_sibling(path: Path) -> Path:
-    return path.with_name(f".{path.stem}.{secrets.token_hex(4)}.tmp{path.suffix}")
-
-
-@contextlib.contextmanager
-def _atomic(path: Path) -> Iterator[Path]:
-    """A temporary path next to ``path``, moved onto it on success, removed on failure."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _tmp_sibling(path)
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
 def _write_json(path: Path, data: Any) -> None:
-    with _atomic(path) as tmp:
+    with atomic_file(path) as tmp:
         tmp.write_text(json.dumps(_jsonable(data), indent=2, allow_nan=False) + "\n", encoding="utf-8")
 
 
@@ -520,7 +510,7 @@ def read_results(out_dir: Path | str, columns: Sequence[str] | None = None) -> p
 def _assemble(out_dir: Path, n_chunks: int) -> Path:
     """Concatenate the chunk files in order (each holds consecutive samples) into results.parquet."""
     final = out_dir / RESULTS_FILE
-    with _atomic(final) as tmp:
+    with atomic_file(final) as tmp:
         writer = None
         try:
             for c in range(n_chunks):
@@ -698,7 +688,7 @@ def run_campaign(
 
     def on_done(c: int, a: int, b: int, table: pa.Table) -> None:
         nonlocal done
-        with _atomic(_chunk_path(out_dir, c)) as tmp:
+        with atomic_file(_chunk_path(out_dir, c)) as tmp:
             pq.write_table(table, tmp)
         computed.append(c)
         done += b - a

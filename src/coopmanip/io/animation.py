@@ -25,7 +25,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from coopmanip.io.figures import _atomic_output, _model_part
+from coopmanip.io.atomic import atomic_file
+from coopmanip.io.figures import _model_part
 
 __all__ = ["FrameGeometry", "link_points", "grasp_points", "frame_geometry", "frame_indices", "write_animation"]
 
@@ -210,7 +211,7 @@ def write_animation(
             stamp.set_text(f"t = {t[k]:.2f} s")
 
         writer = PillowWriter(fps=fps_used)
-        with _atomic_output(path) as tmp:
+        with atomic_file(path) as tmp:
             with writer.saving(fig, tmp, dpi=DPI):
                 for k, geo in zip(idx, frames):
                     draw(int(k), geo)

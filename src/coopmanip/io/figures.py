@@ -14,16 +14,15 @@ forces in N, moments and torques in N m, time in s.
 
 from __future__ import annotations
 
-import contextlib
-import os
-import secrets
 from pathlib import Path
-from typing import Iterator, Mapping
+from typing import Mapping
 
 import matplotlib as mpl
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+
+from coopmanip.io.atomic import atomic_file
 
 __all__ = [
     "FIGURE_NAMES",
@@ -70,26 +69,6 @@ _WRENCH_NAMES = ("force x", "force y", "moment")
 # --------------------------------------------------------------------------- files
 
 
-@contextlib.contextmanager
-def _atomic_output(path: Path) -> Iterator[Path]:
-    """Yield a temporary path next to ``path``; on success move it onto ``path``.
-
-    The temporary name keeps ``path``'s suffix (writers pick the format from it) and
-    starts with a dot; it is removed if writing fails, so ``path`` is either the old
-    file or the complete new one, never a partial one.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{secrets.token_hex(4)}.tmp{path.suffix}")
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
 def _new_figure(figsize: tuple[float, float], nrows: int = 1, *, sharex: bool = True):
     fig = Figure(figsize=figsize, dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)
@@ -99,7 +78,7 @@ def _new_figure(figsize: tuple[float, float], nrows: int = 1, *, sharex: bool = 
 
 def _save(fig: Figure, path: Path) -> Path:
     path = Path(path)
-    with _atomic_output(path) as tmp:
+    with atomic_file(path) as tmp:
         fig.savefig(tmp, format="png", dpi=DPI)
     return path
 

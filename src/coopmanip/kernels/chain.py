@@ -291,7 +291,7 @@ def constrained_accel(P, m, x, v, tau_total, W, ddx, h_out):
     and the wrenches ``h`` by the Schur complement of the block-diagonal ``M``:
     ``(Φ M⁻¹ Φᵀ) h = −Φ̇θ̇ − Φ M⁻¹ f``.
     """
-    q, dq, Jt, Jtd, Mi, Ci, gi, lev, S, rhs, Minv, tmp = W[0], W[1], W[2], W[3], W[4], W[5], W[6], W[8], W[9], W[10], W[11], W[12]
+    dq, Jt, Jtd, Mi, Ci, gi, lev, S, rhs, Minv, tmp = W[1], W[2], W[3], W[4], W[5], W[6], W[8], W[9], W[10], W[11], W[12]
     g0 = ARM_STRIDE * m
     mo, Io = P[g0 + 1], P[g0 + 2]
     grav_x, grav_y = P[g0 + 3], P[g0 + 4]

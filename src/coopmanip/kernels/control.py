@@ -145,8 +145,6 @@ def control_step(Pn, m, ci, cf, Xb, t, q_meas, dq_meas, h_meas, integral, W, Z, 
     a, o = _carve(Z, o, 9)
     BtM = a.reshape((3, 3))
     a, o = _carve(Z, o, 9)
-    Joinv = a.reshape((3, 3))
-    a, o = _carve(Z, o, 9)
     Jt0 = a.reshape((3, 3))
     gbar, o = _carve(Z, o, 3)
     t3, o = _carve(Z, o, 3)
@@ -188,7 +186,7 @@ def control_step(Pn, m, ci, cf, Xb, t, q_meas, dq_meas, h_meas, integral, W, Z, 
     object_from_encoders(Pn, q_meas, dq_meas, x, v, tip, Jt0, vt)
     if not chain_state(Pn, m, x, v, q_meas, W, False):
         return False
-    q, dq, Jt, Jtd, Mi, Ci, gi, Jti, lev = W[0], W[1], W[2], W[3], W[4], W[5], W[6], W[7], W[8]
+    dq, Jt, Jtd, Mi, Ci, gi, Jti, lev = W[1], W[2], W[3], W[4], W[5], W[6], W[7], W[8]
     g0 = ARM_STRIDE * m
     mo, Io, gx, gy = Pn[g0 + 1], Pn[g0 + 2], Pn[g0 + 3], Pn[g0 + 4]
     # B_q,i = J_tip⁻¹ J_oi ; Ḃ_q,i = J_tip⁻¹ (J̇_oi − J̇_tip B_q,i)      (eq. 1)

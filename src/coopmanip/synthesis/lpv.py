@@ -59,8 +59,6 @@ import importlib.metadata
 import itertools
 import json
 import math
-import os
-import tempfile
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -72,6 +70,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
+from coopmanip.io.atomic import write_bytes_atomic
 from coopmanip.synthesis.errors import SynthesisError
 
 __all__ = [
@@ -1129,20 +1128,6 @@ def _cache_key(
     return h.hexdigest()
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _cache_paths(cache_dir: Path, key: str) -> tuple[Path, Path]:
     return cache_dir / f"lpv-{key}.json", cache_dir / f"lpv-{key}.npz"
 
@@ -1159,8 +1144,8 @@ def _cache_store(cache_dir: Path, key: str, result: LpvSynthesis) -> None:
     meta = {"key": key, "npz_sha256": hashlib.sha256(npz_bytes).hexdigest(), "result": record}
     try:
         cache_dir.mkdir(parents=True, exist_ok=True)
-        _atomic_write(npz_path, npz_bytes)
-        _atomic_write(json_path, json.dumps(meta, indent=1).encode())
+        write_bytes_atomic(npz_path, npz_bytes)
+        write_bytes_atomic(json_path, json.dumps(meta, indent=1).encode())
     except OSError as exc:
         warnings.warn(
             f"LPV synthesis not cached in {cache_dir}: {exc}", RuntimeWarning, stacklevel=3
