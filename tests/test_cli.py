@@ -191,3 +191,17 @@ def test_reproduce_reports_a_failing_case_and_runs_the_others(tmp_path, capsys, 
     assert "## Failed cases" in report and "injected failure" in report
     data = json.loads((out / "reproduce.json").read_text())
     assert data["findings"]["hybrid_costs_more"]["ours"]["holds"] is None  # not evaluated without the case
+
+
+def test_reproduce_diagnostics_measure_the_explanations():
+    """The "why" section's numbers come from runs: without disturbances squeeze control must lower E[h_oS]
+    (the integral law drives λ_Sc to 0, eq. 15), and the game-theory position gains are positive (K > 0)."""
+    from coopmanip.experiments.reproduce import diagnose, reproduce
+
+    rep = reproduce(cases=["uarm2-full-game", "uarm2-under-hybrid"], quick=True, overrides=["simulation.duration=2.0"])
+    d = diagnose(rep.cases, quick=True, overrides=["simulation.duration=2.0"])
+    assert set(d.squeeze_cut_without_disturbance) == {"quasi-LPV", "game theory"}
+    assert all(r > 1.0 for r in d.squeeze_cut_without_disturbance.values())
+    assert d.game_position_gain is not None and 0 < d.game_position_gain[0] <= d.game_position_gain[-1]
+    assert d.hybrid_kp == 100.0
+    assert rep.diagnostics is not None

@@ -34,7 +34,8 @@ from coopmanip.model.system import SystemError_
 from coopmanip.plant import SimulationError
 from coopmanip.synthesis.errors import SynthesisError
 
-__all__ = ["CASE_ERRORS", "QUICK_OVERRIDES", "CaseOutcome", "Reproduction", "reproduce", "case_overrides"]
+__all__ = ["CASE_ERRORS", "QUICK_OVERRIDES", "CaseOutcome", "Diagnostics", "Reproduction", "reproduce", "case_overrides",
+           "diagnose"]
 
 #: Failures that make one case fail and let the others run.
 CASE_ERRORS = (ScenarioError, TaskPathError, SynthesisError, SimulationError, SystemError_, KinematicsError)
@@ -68,6 +69,22 @@ class CaseOutcome:
 
 
 @dataclass(frozen=True)
+class Diagnostics:
+    """Measurements that explain where our findings differ from the paper's.
+
+    ``squeeze_cut_without_disturbance``: E[h_oS] without / with squeeze control for each
+    H∞ law when the 2–3 Hz joint disturbances are switched off (the integral law,
+    K_i = 0.9 s⁻¹, cannot follow them). ``game_position_gain``: the range of the
+    eigenvalues of ``M̄⁻¹ T11⁻¹ R⁻¹ T12`` (s⁻², the acceleration per metre of error that
+    eq. (25) commands) at mid-path, beside the hybrid's ``K_p``.
+    """
+
+    squeeze_cut_without_disturbance: dict[str, float]
+    game_position_gain: tuple[float, float] | None
+    hybrid_kp: float | None
+
+
+@dataclass(frozen=True)
 class Reproduction:
     """All cases, the findings on our numbers and on the paper's, and how it was run."""
 
@@ -76,6 +93,7 @@ class Reproduction:
     paper: dict[str, FindingResult]
     quick: bool
     overrides: tuple[str, ...]
+    diagnostics: Diagnostics | None = None
 
     @property
     def failed(self) -> list[CaseOutcome]:
@@ -121,13 +139,58 @@ def reproduce(
             if on_case:
                 on_case(name, f"failed: {message}")
     ours = {c.name: c.values for c in outcomes if c.values is not None}
+    if on_case:
+        on_case("diagnostics", "simulate")
     return Reproduction(
         cases=tuple(outcomes),
         ours=evaluate_findings(ours),
         paper=evaluate_findings(paper_values()),
         quick=quick,
         overrides=tuple(overrides),
+        diagnostics=diagnose(outcomes, quick=quick, overrides=overrides, cache_dir=cache_dir),
     )
+
+
+#: Squeeze on/off pairs re-run without disturbances by :func:`diagnose`.
+_SQUEEZE_PAIRS = {"quasi-LPV": ("uarm2-under-lpv", "uarm2-under-lpv-nosqueeze"),
+                  "game theory": ("uarm2-under-game", "uarm2-under-game-nosqueeze")}
+
+
+def diagnose(outcomes: Sequence[CaseOutcome], *, quick: bool, overrides: Sequence[str],
+             cache_dir: Path | None = None) -> Diagnostics:
+    """The measurements of :class:`Diagnostics` (a few extra short runs, no files)."""
+    import numpy as np
+
+    from coopmanip.model.system import chain_terms, reduced_dynamics
+
+    by_name = {c.name: c for c in outcomes if c.result is not None}
+    cut = {}
+    for law, pair in _SQUEEZE_PAIRS.items():
+        values = []
+        for name in pair:
+            try:
+                extra = [*case_overrides(name, quick=quick, overrides=overrides), "disturbance.kind=none"]
+                result = run_experiment(build_experiment(load_scenario(name, extra), cache_dir=cache_dir))
+                values.append(result.indexes.E_h_oS)
+            except CASE_ERRORS:
+                break
+        if len(values) == 2 and values[0] > 0:
+            cut[law] = values[1] / values[0]
+    gain = None
+    game = by_name.get("uarm2-full-game")
+    if game is not None and game.result.synthesis.kind == "game":
+        sol = game.result.synthesis.result
+        task = game.result.trajectory
+        mid = len(task.t) // 2
+        dyn = reduced_dynamics(chain_terms(game.result.nominal, task.x_o_des[mid], task.dx_o_des[mid]))
+        K = np.linalg.solve(dyn.M, np.linalg.solve(sol.T11, np.linalg.solve(sol.R, sol.T12)))
+        eig = np.sort(np.linalg.eigvals(K).real)
+        gain = tuple(float(e) for e in eig)
+    hybrid = by_name.get("uarm2-under-hybrid")
+    kp = None
+    if hybrid is not None:
+        kp = float(np.max(hybrid.result.synthesis.record.get("kp", [np.nan])))
+    return Diagnostics(cut, gain, kp)
 
 
 __all__ += ["FINDINGS"]

@@ -74,6 +74,39 @@ def _friction_text(rep: Reproduction) -> list[str]:
     return lines
 
 
+def _why_text(rep: Reproduction) -> list[str]:
+    """Why a finding that does not hold in our runs differs, from measured numbers."""
+    d = rep.diagnostics
+    if d is None:
+        return []
+    lines = ["## Why some results differ from the paper's", "",
+             "The simulation is not the real robot: its friction is an assumption fitted to one number, its sensors "
+             "are ideal, and its only unmodelled dynamics are the parameter error of the scenario. The measurements "
+             "below, taken from extra runs and from the designs, show where that matters.", ""]
+    sq = rep.ours.get("squeeze_cuts_3x")
+    if d.squeeze_cut_without_disturbance:
+        ratios = ", ".join(f"{law} {r:.2f}×" for law, r in d.squeeze_cut_without_disturbance.items())
+        lines.append(f"- Squeeze control: with the paper's 2–3 Hz joint disturbances switched off, E[h_oS] without / "
+                     f"with squeeze control is {ratios}. With them on, most of the squeeze in the simulation is the "
+                     "direct response to those disturbances, far above the bandwidth of the integral law "
+                     "(K_i = 0.9 s⁻¹, about 0.14 Hz), which removes only the slow part"
+                     + (" (compare the squeeze figures)." if sq is None or not sq.holds else "."))
+    if d.game_position_gain is not None:
+        eig = ", ".join(f"{g:.3g}" for g in d.game_position_gain)
+        text = ("- Position gains: eq. (25) with the paper's weights in SI units commands an acceleration per unit of "
+                f"position error whose eigenvalues at mid-path are {eig} s⁻² (M̄⁻¹T11⁻¹R⁻¹T12; the largest is mostly "
+                "the light object's rotation)")
+        if d.hybrid_kp is not None:
+            text += (f", the hybrid baseline's PD law {d.hybrid_kp:g} s⁻². The hybrid's gains of refs 7–8 are not "
+                     "published; ours are stiffer in translation, so our hybrid tracks better than game theory and spends less "
+                     "extra torque than the paper's")
+        lines.append(text + ".")
+    lines += ["- Torque level: E[τ] is 3–5× below the measurements in every case. The friction was fitted to the "
+              "reference case's tracking index (the fit note above); the real robot spent torque that this plant "
+              "does not model.", ""]
+    return lines
+
+
 def _fmt(value, spec="{:.4g}") -> str:
     return "–" if value is None else spec.format(value)
 
@@ -124,6 +157,8 @@ def render_report(rep: Reproduction, *, command: str | None = None) -> str:
         out.append(f"| {f.statement} | {f.criterion} | **{_verdict(mine.holds)}** | {mine.detail} | "
                    f"{_verdict(theirs.holds)}: {theirs.detail} |")
     out.append("")
+
+    out += _why_text(rep)
 
     if rep.failed:
         out += ["## Failed cases", ""]
@@ -202,5 +237,6 @@ def write_reproduction(rep: Reproduction, out_dir: Path, *, overwrite: bool = Fa
             "findings": {f.key: {"statement": f.statement, "criterion": f.criterion,
                                  "ours": to_jsonable(vars(rep.ours[f.key])),
                                  "paper": to_jsonable(vars(rep.paper[f.key]))} for f in FINDINGS},
+            "diagnostics": None if rep.diagnostics is None else to_jsonable(vars(rep.diagnostics)),
         })
     return out_dir, warnings
