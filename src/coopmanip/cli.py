@@ -441,10 +441,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("calibrate", "fit the plant's joint friction to the reference case (prints, writes nothing)",
             _cmd_calibrate,
             "Fit the Coulomb friction level (viscous tied to it) so that uarm2-full-game gives one of its Table II "
-            "indexes over full runs, by Brent's method: E[tau] = 1.1200 N m s (--index E_tau, SPEC section 1) or "
-            "L2[x~] = 0.01158 (--index L2_x, the bundled default's fit). A fit that stalls the robot (the object "
-            "covers under half its path) is refused. The result is the one fitted number of a reproduction.")
-    p.add_argument("--index", choices=("E_tau", "L2_x"), default="E_tau", help="index to fit (default E_tau)")
+            "indexes over full runs, by Brent's method: L2[x~] = 0.01158 (--index L2_x, the bundled default's fit) "
+            "or E[tau] = 1.1200 N m s (--index E_tau). A fit that stalls the robot (the object covers under half its "
+            "path) is refused: with the bundled model the E[tau] fit does. The result is the one fitted number of a "
+            "reproduction.")
+    p.add_argument("--index", choices=("E_tau", "L2_x"), default="L2_x", help="index to fit (default L2_x)")
     p.add_argument("--target", type=float, default=None, help="value to reach (default: the paper's)")
     overrides(p)
     quiet(p)
