@@ -103,6 +103,41 @@ def main() -> None:
         c_us = controller_cost(ctl, x0)
         py_us = python_call_cost(ctl, x0)
         print(f"{m:>5}{per_step:>10.1f}{c_us:>15.1f}{max(0.0, 1 - c_us / per_step):>13.0%}{py_us:>16.1f}")
+    controller_table()
+
+
+def controller_table() -> None:
+    """Controller step (sensors in, torques out) for each law of the paper, both configurations."""
+    from coopmanip.controllers.design import error_input_matrix, quasi_lpv_a
+    from coopmanip.controllers.laws import GameTheoryLaw, LpvLaw
+    from coopmanip.synthesis.game import solve_game_theory
+    from coopmanip.synthesis.lpv import LpvOptions, synthesize_lpv
+
+    B = error_input_matrix()
+    rho = (0.08, 0.08, np.radians(9.0))
+    laws = {
+        "computed torque": ComputedTorqueLaw(np.full(3, 100.0), np.full(3, 20.0)),
+        "game theory": GameTheoryLaw(solve_game_theory(gamma=4.0, Q1=np.eye(3), Q2=10 * np.eye(3),
+                                                       Q12=np.zeros((3, 3)), R=np.eye(3))),
+        "quasi-LPV": LpvLaw(synthesize_lpv(quasi_lpv_a(uarm2_system(), paper_task()), B1=B, B2=B, C1=np.eye(6),
+                                           C2=np.zeros((3, 6)), options=LpvOptions(rho_lower=tuple(-np.array(rho)),
+                                                                                   rho_upper=rho))),
+    }
+    print("\nController step, UArm II, squeeze control on (target: < 50 µs from Python)")
+    print(f"{'law':<17}{'configuration':<16}{'compiled µs':>12}{'from Python µs':>16}{'numpy µs':>10}")
+    x0 = np.array([0.21, 0.36, 0.01])
+    for name, law in laws.items():
+        for under in (False, True):
+            ctl = CooperativeController(uarm2_system(underactuated=under), paper_task(), law, SqueezeLaw(0.9, 0.0), DT)
+            q, dq = joint_state(ctl.system, x0, np.array([0.01, 0.01, 0.02]))
+            meas = Measurement(1.0, q, dq, np.zeros((2, 3)))
+            integral = ctl.initial_integral()
+            t0 = time.perf_counter()
+            for _ in range(100):
+                ctl.step(meas, integral)
+            numpy_us = (time.perf_counter() - t0) / 100 * 1e6
+            print(f"{name:<17}{'underactuated' if under else 'fully actuated':<16}{controller_cost(ctl, x0):>12.1f}"
+                  f"{python_call_cost(ctl, x0):>16.1f}{numpy_us:>10.0f}")
 
 
 if __name__ == "__main__":
