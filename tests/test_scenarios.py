@@ -283,3 +283,17 @@ def test_default_friction_is_the_recorded_calibration():
     assert FRICTION_CALIBRATION["coulomb"] == DEFAULT_COULOMB
     r = run_scenario(load_scenario(FRICTION_CALIBRATION["scenario"]))
     assert getattr(r.indexes, FRICTION_CALIBRATION["index"]) == pytest.approx(FRICTION_CALIBRATION["target"], rel=1e-3)
+
+
+def test_lpv_evaluation_time_is_configuration():
+    """A(ρ)'s reference instant (SPEC §2: mid-path by default) is a scenario key, range-checked."""
+    from coopmanip.experiments.build import build_task, nominal_system
+    from coopmanip.controllers.design import quasi_lpv_a
+
+    sc = load_scenario("uarm2-full-lpv", ["controller.evaluation_time=1.0"])
+    assert sc.controller.evaluation_time == 1.0
+    nominal, task = nominal_system(sc), build_task(sc)
+    # at t = 1 s the reference speed differs from mid-path, so A(0) differs
+    assert not np.allclose(quasi_lpv_a(nominal, task, at_time=1.0)(np.zeros(3)), quasi_lpv_a(nominal, task)(np.zeros(3)))
+    with pytest.raises(ScenarioError, match="controller.evaluation_time"):
+        load_scenario("uarm2-full-lpv", ["controller.evaluation_time=9"])

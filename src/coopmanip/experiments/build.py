@@ -237,7 +237,7 @@ def synthesize(
         B = error_input_matrix(nominal.n)
         try:
             syn = synthesize_lpv(
-                quasi_lpv_a(nominal, task), B1=B, B2=B, C1=np.eye(2 * nominal.n),
+                quasi_lpv_a(nominal, task, at_time=c.evaluation_time), B1=B, B2=B, C1=np.eye(2 * nominal.n),
                 C2=np.zeros((nominal.n, 2 * nominal.n)), options=options,
                 cache_dir=default_cache_dir() if cache_dir is None else cache_dir,
             )

@@ -350,7 +350,8 @@ class LpvSpec(_Spec):
     under ``x_min I ≤ X ≤ x_max I``, then re-solved at ``backoff · γ_min``;
     the certificate is re-checked on a grid ``check_factor`` times as dense
     (SPEC §2). ``solver``: "CLARABEL" or any cvxpy solver name;
-    ``time_limit_s`` bounds all solver calls together.
+    ``time_limit_s`` bounds all solver calls together. ``evaluation_time``: the
+    reference instant at which A(ρ) of eq. (22) is evaluated (default mid-path).
     """
 
     kind: Literal["lpv"]
@@ -364,6 +365,9 @@ class LpvSpec(_Spec):
     x_min: float = Field(1e-3, gt=0)
     x_max: float = Field(1e3, gt=0)
     check_factor: int = Field(2, ge=2, le=8)
+    #: time along the task (s) whose reference (x̄_o, ẋ̄_o) A(ρ) is evaluated at: x_o = x̄_o + ρ, ẋ_o = ẋ̄_o
+    #: (SPEC §2); default: mid-path, where the reference speed peaks.
+    evaluation_time: float | None = Field(None, ge=0)
 
     @model_validator(mode="after")
     def _bounds(self):
@@ -462,6 +466,12 @@ class Scenario(_Spec):
         if self.simulation.t_r is not None and self.simulation.t_r > self.duration * (1 + 1e-12):
             raise ValueError(
                 f"simulation.t_r: {self.simulation.t_r:g} s is beyond the simulated duration {self.duration:g} s"
+            )
+        at = getattr(self.controller, "evaluation_time", None)
+        if at is not None and at > self.task.duration:
+            raise ValueError(
+                f"controller.evaluation_time: {at:g} s is beyond the task ({self.task.duration:g} s); "
+                f"give a time in [0, {self.task.duration:g}]"
             )
         if self.simulation.dt > self.duration:
             raise ValueError(f"simulation.dt: {self.simulation.dt:g} s is longer than the run ({self.duration:g} s)")
