@@ -2,7 +2,7 @@
 
 A campaign draws ``samples`` true plants from an uncertainty model
 (:mod:`coopmanip.campaign.uncertainty`), runs the closed loop of each with the
-compiled batched kernel (:func:`coopmanip.kernels.loop.run_batch`), and keeps the
+compiled batched kernel (:func:`coopmanip.kernels.batch.run_batch_simd`), and keeps the
 indexes of paper §6 per sample. Samples are cut into chunks of ``chunk_size``; each
 chunk is one task (draw its rows, pack, run, return a table), and its table is
 written to disk as soon as it arrives, so memory does not grow with the campaign.
@@ -286,8 +286,9 @@ def chunk_job(inputs: CampaignInputs, uncertainty: UncertaintySpec, seed: int, *
 
 def simulate_rows(job: ChunkJob, Pt: np.ndarray, dist: np.ndarray, sigmas: np.ndarray,
                   seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``run_batch`` over the rows, one call per distinct sensor-noise σ (the kernel takes one)."""
-    from coopmanip.kernels.loop import N_INDEX, run_batch
+    """The batched kernel over the rows, one call per distinct sensor-noise σ (the kernel takes one)."""
+    from coopmanip.kernels.batch import run_batch_simd
+    from coopmanip.kernels.loop import N_INDEX
 
     B = Pt.shape[0]
     index = np.zeros((B, N_INDEX))
@@ -301,10 +302,10 @@ def simulate_rows(job: ChunkJob, Pt: np.ndarray, dist: np.ndarray, sigmas: np.nd
             idx = np.zeros((rows.size, N_INDEX))
             st = np.zeros(rows.size, dtype=np.int64)
             fs = np.zeros(rows.size, dtype=np.int64)
-            run_batch(np.ascontiguousarray(Pt[rows]), job.Pn, job.m, job.ci, job.cf, job.Xb,
-                      np.ascontiguousarray(dist[rows]), job.x0, job.q0, job.dt, job.steps, job.substeps,
-                      job.r_steps, job.max_speed, job.rho_bound, job.rate_bound, np.ascontiguousarray(scale),
-                      np.ascontiguousarray(seeds[rows]), idx, st, fs)
+            run_batch_simd(np.ascontiguousarray(Pt[rows]), job.Pn, job.m, job.ci, job.cf, job.Xb,
+                           np.ascontiguousarray(dist[rows]), job.x0, job.q0, job.dt, job.steps, job.substeps,
+                           job.r_steps, job.max_speed, job.rho_bound, job.rate_bound, np.ascontiguousarray(scale),
+                           np.ascontiguousarray(seeds[rows]), idx, st, fs)
             index[rows], status[rows], fail_step[rows] = idx, st, fs
     return index, status, fail_step
 
