@@ -46,7 +46,7 @@ def game_law():
     return GameTheoryLaw(solve_game_theory(gamma=4.0, Q1=np.eye(3), Q2=10 * np.eye(3), Q12=np.zeros((3, 3)), R=np.eye(3)))
 
 
-def inputs(under: bool, law, n: int, steps: int, seed: int = 0):
+def inputs(under: bool, law, n: int, steps: int, seed: int = 0, noise: np.ndarray = NOISE):
     rng = np.random.default_rng(seed)
     nominal = uarm2_system(underactuated=under)
     ctl = CooperativeController(nominal, paper_task(), law, SqueezeLaw(0.9, 0.0), DT)
@@ -58,7 +58,7 @@ def inputs(under: bool, law, n: int, steps: int, seed: int = 0):
     x0 = np.asarray(paper_task().reference(0.0)[0])
     q0 = joint_state(nominal, x0)
     return (Pt, pack_system(nominal), 2, ci, cf, Xb, dist, x0, q0, DT, steps, 1, steps, 50.0, np.full(3, 0.05),
-            np.full(3, 0.5), NOISE, np.arange(n) + 1)
+            np.full(3, 0.5), noise, np.arange(n) + 1)
 
 
 def steps_per_second(kernel, args, repeat: int) -> tuple[float, np.ndarray, np.ndarray]:
@@ -77,6 +77,8 @@ def main() -> None:
     ap.add_argument("--horizon", type=float, default=5.0, help="simulated seconds per sample")
     ap.add_argument("--repeat", type=int, default=3, help="timed repetitions (best is kept)")
     ap.add_argument("--batches", type=int, nargs="+", default=[64, 256, 1024])
+    ap.add_argument("--noise", choices=("on", "off", "both"), default="both",
+                    help="sensor noise (σ_q = 1e-4 rad, σ_dq = 1e-3 rad/s, σ_h = 1e-2 N) on, off or both rows")
     opts = ap.parse_args()
     print(machine())
     print(f"block size NB = {NB}; horizon {opts.horizon} s at {DT * 1e3:g} ms; best of {opts.repeat}")
@@ -85,16 +87,18 @@ def main() -> None:
     warm = inputs(False, laws["game"], 2, 10)
     run_batch(*warm, np.zeros((2, N_INDEX)), np.zeros(2, np.int64), np.zeros(2, np.int64))
     run_batch_simd(*warm, np.zeros((2, N_INDEX)), np.zeros(2, np.int64), np.zeros(2, np.int64))
-    print(f"{'system':>6} {'law':>5} {'B':>5} {'run_batch':>14} {'run_batch_simd':>16} {'ratio':>6} {'max rel diff':>12}")
+    noises = {"on": [("on", NOISE)], "off": [("off", np.zeros(3))], "both": [("on", NOISE), ("off", np.zeros(3))]}
+    print(f"{'system':>6} {'law':>5} {'noise':>5} {'B':>5} {'run_batch':>14} {'run_batch_simd':>16} {'ratio':>6} "
+          f"{'max rel diff':>12}")
     for under in (False, True):
         for name, law in laws.items():
-            for n in opts.batches:
-                args = inputs(under, law, n, steps)
+            for n, (label, noise) in ((n, nz) for nz in noises[opts.noise] for n in opts.batches):
+                args = inputs(under, law, n, steps, noise=noise)
                 base, i0, s0 = steps_per_second(run_batch, args, opts.repeat)
                 fast, i1, s1 = steps_per_second(run_batch_simd, args, opts.repeat)
                 ok = np.all(s0 == s1)
                 diff = np.max(np.abs(i1 - i0) / np.maximum(np.abs(i0), 1e-12))
-                print(f"{'under' if under else 'full':>6} {name:>5} {n:>5} {base:>10.0f} st/s {fast:>12.0f} st/s "
+                print(f"{'under' if under else 'full':>6} {name:>5} {label:>5} {n:>5} {base:>10.0f} st/s {fast:>12.0f} st/s "
                       f"{fast / base:>6.2f} {diff:>12.2e}{'' if ok else '  STATUS MISMATCH'}", flush=True)
 
 
