@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -54,44 +53,21 @@ def add_campaign_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def _resolve(name_or_path: str) -> Path:
-    from coopmanip.experiments.scenario import ScenarioError, bundled_dir, bundled_names
-
-    path = Path(name_or_path).expanduser()
-    if name_or_path.endswith(".toml") or path.parent != Path(".") or path.is_file():
-        if not path.is_file():
-            raise ScenarioError(f"scenario file {name_or_path!r}: no such file")
-        return path
-    names = bundled_names()
-    if name_or_path not in names:
-        raise ScenarioError(f"unknown scenario {name_or_path!r}; bundled scenarios: {', '.join(names)} "
-                            f"(or give a .toml path)")
-    return bundled_dir() / f"{name_or_path}.toml"
-
-
 def load_campaign_scenario(name_or_path: str, overrides: list[str] = ()) -> tuple[Any, dict | None]:
     """The scenario and its raw ``[uncertainty]`` table (``None`` if it has none), overrides applied.
 
     ``uncertainty.*`` overrides change the table; the others go to the scenario loader.
     """
     from coopmanip.campaign.uncertainty import DEFAULT_UNCERTAINTY, apply_uncertainty_overrides
-    from coopmanip.experiments.scenario import ScenarioError, apply_overrides, bundled_dir, parse_scenario
+    from coopmanip.experiments.scenario import apply_overrides, parse_scenario, read_scenario_data
 
-    path = _resolve(name_or_path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as err:
-        raise ScenarioError(f"{path}: invalid TOML: {err}") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise ScenarioError(f"{path}: cannot read: {err}") from None
-    data.setdefault("name", path.stem)
+    data, source = read_scenario_data(name_or_path)
     table = data.pop("uncertainty", None)
     mine = [o for o in overrides if o.strip().startswith(_PREFIX)]
     rest = [o for o in overrides if not o.strip().startswith(_PREFIX)]
     if mine:
         table = apply_uncertainty_overrides(DEFAULT_UNCERTAINTY if table is None else table, mine)
     data = apply_overrides(data, rest)
-    source = path.name if path.parent == bundled_dir() else str(path)
     scenario = parse_scenario(data, source=source + (" (with --set)" if rest else ""))
     return scenario, table
 

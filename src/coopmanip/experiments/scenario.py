@@ -87,6 +87,7 @@ __all__ = [
     "bundled_names",
     "parse_scenario",
     "load_scenario",
+    "read_scenario_data",
     "apply_overrides",
     "format_validation_error",
 ]
@@ -713,11 +714,9 @@ def _resolve_source(name_or_path: str | Path) -> Path:
     return bundled_dir() / f"{text}.toml"
 
 
-def load_scenario(name_or_path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
-    """Load a bundled scenario by name, or a TOML file by path, then apply overrides.
-
-    ``name`` defaults to the file's stem. Raises :class:`ScenarioError`.
-    """
+def read_scenario_data(name_or_path: str | Path) -> tuple[dict[str, Any], str]:
+    """The raw TOML table of a bundled scenario (by name) or a file (by path), and how to name it
+    in messages. ``name`` defaults to the file's stem. Raises :class:`ScenarioError`."""
     path = _resolve_source(name_or_path)
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
@@ -726,6 +725,14 @@ def load_scenario(name_or_path: str | Path, overrides: Sequence[str] = ()) -> Sc
     except (OSError, UnicodeDecodeError) as err:
         raise ScenarioError(f"{path}: cannot read: {err}") from None
     data.setdefault("name", path.stem)
-    source = path.name if path.parent == bundled_dir() else str(path)
+    return data, (path.name if path.parent == bundled_dir() else str(path))
+
+
+def load_scenario(name_or_path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
+    """Load a bundled scenario by name, or a TOML file by path, then apply overrides.
+
+    ``name`` defaults to the file's stem. Raises :class:`ScenarioError`.
+    """
+    data, source = read_scenario_data(name_or_path)
     data = apply_overrides(data, overrides)
     return parse_scenario(data, source=source + (" (with --set)" if overrides else ""))
