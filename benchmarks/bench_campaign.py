@@ -8,7 +8,7 @@ game-theory controller and the quasi-LPV controller (computed torque if the LPV
 synthesis is unavailable):
 
 1. closed-loop control steps per second of the single-run path (``simulate`` per
-   sample, the baseline) and of the batched path (``run_batch`` over B perturbed
+   sample, the baseline) and of the batched path (``run_batch_simd`` over B perturbed
    plants, B = 16, 64, 256), kernel alone and the whole chunk task (draw, perturb,
    pack, run);
 2. a campaign end to end on a local Dask cluster with 1 and 2 worker processes (the
