@@ -2,7 +2,7 @@
 
 ``run_batch_simd`` integrates the same equations with the same RK4 steps, the same
 seeded sensor noise and the same disturbance as ``run_batch``. It differs only in the
-order of floating-point operations (fastmath reassociation and contraction, unpivoted
+order of floating-point operations (unpivoted
 elimination of the positive-definite systems, Cramer's rule for 3 × 3 solves, the
 angle-addition form of the disturbance sine) and in sine/cosine/tanh kernels accurate
 to a few ulps. Each of these changes a result by a few ulps per step; over a few
@@ -26,7 +26,7 @@ from coopmanip.model.system import joint_state
 from coopmanip.model.uarm2 import paper_disturbance, paper_task, uarm2_system
 from coopmanip.synthesis.game import solve_game_theory
 
-RTOL = 1e-9  # module docstring: reassociation and ulp-accurate kernels only
+RTOL = 1e-9  # module docstring: operation order and ulp-accurate kernels only
 NOISE = np.array([1e-4, 1e-3, 1e-2])  # σ_q, σ_dq, σ_h as in tests/test_kernels.py
 STEPS = 300
 B = NB + 5  # not a multiple of the block size: one full block and one partial block

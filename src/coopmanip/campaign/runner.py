@@ -294,6 +294,12 @@ def simulate_rows(job: ChunkJob, Pt: np.ndarray, dist: np.ndarray, sigmas: np.nd
     index = np.zeros((B, N_INDEX))
     status = np.zeros(B, dtype=np.int64)
     fail_step = np.zeros(B, dtype=np.int64)
+    # one array type for every argument, whatever the transport did to them (Dask hands read-only
+    # buffers to workers): numba compiles one specialisation per argument type, and two
+    # specialisations of the fast-math kernel may round differently
+    own = lambda a: np.require(a, requirements=("C", "W", "O"))  # noqa: E731
+    Pn, ci, cf, Xb, x0, q0 = own(job.Pn), own(job.ci), own(job.cf), own(job.Xb), own(job.x0), own(job.q0)
+    rho_bound, rate_bound = own(np.asarray(job.rho_bound, float)), own(np.asarray(job.rate_bound, float))
     groups, inverse = np.unique(sigmas, axis=0, return_inverse=True)
     inverse = np.asarray(inverse).reshape(-1)
     with _KERNEL_LOCK, _numba_threads(job.numba_threads):
@@ -302,10 +308,9 @@ def simulate_rows(job: ChunkJob, Pt: np.ndarray, dist: np.ndarray, sigmas: np.nd
             idx = np.zeros((rows.size, N_INDEX))
             st = np.zeros(rows.size, dtype=np.int64)
             fs = np.zeros(rows.size, dtype=np.int64)
-            run_batch_simd(np.ascontiguousarray(Pt[rows]), job.Pn, job.m, job.ci, job.cf, job.Xb,
-                           np.ascontiguousarray(dist[rows]), job.x0, job.q0, job.dt, job.steps, job.substeps,
-                           job.r_steps, job.max_speed, job.rho_bound, job.rate_bound, np.ascontiguousarray(scale),
-                           np.ascontiguousarray(seeds[rows]), idx, st, fs)
+            run_batch_simd(own(Pt[rows]), Pn, int(job.m), ci, cf, Xb, own(dist[rows]), x0, q0, float(job.dt),
+                           int(job.steps), int(job.substeps), int(job.r_steps), float(job.max_speed), rho_bound,
+                           rate_bound, own(np.asarray(scale, float)), own(np.asarray(seeds[rows], np.int64)), idx, st, fs)
             index[rows], status[rows], fail_step[rows] = idx, st, fs
     return index, status, fail_step
 

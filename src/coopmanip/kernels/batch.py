@@ -5,7 +5,10 @@ controller, indexes of SPEC §2), reorganised for throughput. Samples are taken 
 blocks of ``NB``; every per-sample scalar of :mod:`coopmanip.kernels.chain` and
 :mod:`coopmanip.kernels.control` becomes a row of ``NB`` lanes, and every statement
 a loop over the lanes (innermost, contiguous, branch-free), which LLVM turns into
-AVX2 code. Blocks run in parallel (``numba.prange``).
+AVX2 code. Blocks run in parallel (``numba.prange``). No fast-math flags: the lane loops
+vectorise without them, and with them a freshly compiled kernel and the same kernel
+loaded from numba's cache rounded differently (a campaign's results must not depend on
+which process compiled the kernel).
 
 Equations are those of the scalar kernels:
 
@@ -49,10 +52,6 @@ __all__ = ["NB", "run_batch_simd"]
 #: lanes per block (4 AVX2 vectors of doubles)
 NB = 32
 
-#: floating-point relaxations allowed here: reassociation and contraction, but not
-#: "no NaN / no inf", which would remove the divergence checks
-FM = {"nsz", "arcp", "contract", "afn", "reassoc"}
-
 # per-arm slots of a chain work array A[i, slot, lane]
 S_Q, S_DQ, S_JT, S_JTD, S_M, S_C, S_G, S_JTI, S_LEV = 0, 3, 6, 15, 24, 33, 42, 45, 54
 S_MINV, S_SA, S_PD, S_BIAS, S_TF, S_BAD, S_TRIG, S_RHS = 56, 65, 74, 77, 80, 83, 84, 88
@@ -74,7 +73,7 @@ def _wrap(a):
     return a - TWO_PI * np.floor((a + np.pi) / TWO_PI)
 
 
-@njit(cache=True, inline="always", error_model="numpy", fastmath=FM)
+@njit(cache=True, inline="always", error_model="numpy")
 def _sincos(x):
     """``(sin x, cos x)``: reduction by π/2 (Cody–Waite, two parts) and fdlibm's kernels on [−π/4, π/4]."""
     k = np.floor(x * INV_PIO2 + 0.5)
@@ -92,7 +91,7 @@ def _sincos(x):
     return sn, cn
 
 
-@njit(cache=True, inline="always", error_model="numpy", fastmath=FM)
+@njit(cache=True, inline="always", error_model="numpy")
 def _tanh(x):
     """``tanh x = sign(x) (1 − e)/(1 + e)``, ``e = exp(−2|x|)`` (|x| clipped at 20, where tanh = 1 in double)."""
     y = min(2.0 * abs(x), 40.0)
@@ -123,7 +122,7 @@ def _tanh(x):
     return t if x >= 0.0 else -t
 
 
-@njit(cache=True, error_model="numpy", fastmath=FM)
+@njit(cache=True, error_model="numpy")
 def _chain_arm(P, A, i, m, x, v, qn, with_q):
     """Arm ``i`` of :func:`coopmanip.kernels.chain.chain_state` for every lane, plus what the
     constrained dynamics needs of it: ``M⁻¹``, ``J M⁻¹ Jᵀ``, ``J̇_oi ẋ_o − J̇_tip q̇``, ``C q̇ + g``, friction."""
@@ -319,7 +318,7 @@ def _joint_angles(P, A, i, qn, q_out):
         A[i, S_Q + 1, l] = q2
 
 
-@njit(cache=True, error_model="numpy", fastmath=FM)
+@njit(cache=True, error_model="numpy")
 def _joint_wrap(P, A, i, x, qn, q_out):
     a = ARM_STRIDE * i
     o = 3 * i
@@ -331,7 +330,7 @@ def _joint_wrap(P, A, i, x, qn, q_out):
         q_out[o + 2, l] = qn[o + 2, l] + _wrap(q3 - qn[o + 2, l])
 
 
-@njit(cache=True, error_model="numpy", fastmath=FM)
+@njit(cache=True, error_model="numpy")
 def _chain(P, A, m, x, v, qn, with_q, q_out, bad):
     """:func:`coopmanip.kernels.chain.chain_state` for every lane; ``bad[l]`` = 1 where it fails."""
     for l in range(NB):
@@ -346,7 +345,7 @@ def _chain(P, A, m, x, v, qn, with_q, q_out, bad):
             _joint_wrap(P, A, i, x, qn, q_out)
 
 
-@njit(cache=True, error_model="numpy", fastmath=FM)
+@njit(cache=True, error_model="numpy")
 def _spd_solve(S, r, n, piv, bad):
     """``S y = r`` (n × n leading block per lane) by elimination without pivoting (S positive definite).
 
@@ -374,7 +373,7 @@ def _spd_solve(S, r, n, piv, bad):
             r[k, l] = r[k, l] / S[k, k, l]
 
 
-@njit(cache=True, error_model="numpy", fastmath=FM)
+@njit(cache=True, error_model="numpy")
 def _rhs_arm(P, A, i, m, tau, td):
     """``−Φ̇θ̇ − Φ M⁻¹ f`` for arm ``i`` with ``f = τ + τ_d + τ_f − C q̇ − g``."""
     g0 = ARM_STRIDE * m
@@ -394,7 +393,7 @@ def _rhs_arm(P, A, i, m, tau, td):
         A[i, S_RHS + 2, l] = -A[i, S_PD + 2, l] + ja2
 
 
-@njit(cache=True, error_model="numpy", fastmath=FM)
+@njit(cache=True, error_model="numpy")
 def _schur_block(P, A, i, j, m, S):
     """Block (i, j) of ``Φ M⁻¹ Φᵀ``: object coupling ``J_oi M_o⁻¹ J_ojᵀ`` plus, for i = j, ``J M_i⁻¹ Jᵀ``."""
     g0 = ARM_STRIDE * m
@@ -415,7 +414,7 @@ def _schur_block(P, A, i, j, m, S):
         S[oi + 2, oj + 2, l] = iIo + same * A[i, S_SA + 8, l]
 
 
-@njit(cache=True, error_model="numpy", fastmath=FM)
+@njit(cache=True, error_model="numpy")
 def _accel(P, A, m, tau, td, S, r, piv, ddx, h, bad):
     """:func:`coopmanip.kernels.chain.constrained_accel` at the chain state in ``A``: ``ẍ_o`` and ``h``."""
     nq = 3 * m
@@ -477,7 +476,7 @@ def _fail(alive, st_out, step_out, bad, code, step):
             step_out[l] = step
 
 
-@njit(cache=True, error_model="numpy", fastmath=FM)
+@njit(cache=True, error_model="numpy")
 def _control_reduced(A, i, XV, CG):
     """``B_q,i``, ``Ḃ_q,i`` (eq. 1) and arm i's part of ``M̄, C̄, ḡ``."""
     for l in range(NB):
@@ -534,7 +533,7 @@ def _control_reduced(A, i, XV, CG):
                                    + A[i, S_BQ + 6 + r_, l] * A[i, S_G + 2, l])
 
 
-@njit(cache=True, inline="always", error_model="numpy", fastmath=FM)
+@njit(cache=True, inline="always", error_model="numpy")
 def _solve3(M, o, l, b0, b1, b2):
     """``M⁻¹ b`` for the 3 × 3 matrix in rows ``o..o+8`` of lane ``l`` (Cramer's rule)."""
     a, b, c = M[o, l], M[o + 1, l], M[o + 2, l]
@@ -548,7 +547,7 @@ def _solve3(M, o, l, b0, b1, b2):
     return y0, y1, y2
 
 
-@njit(cache=True, error_model="numpy", fastmath=FM)
+@njit(cache=True, error_model="numpy")
 def _object_from_encoders(Pn, qm, dqm, XV):
     """Object pose and velocity from arm 1's encoders (forward kinematics of the nominal arm)."""
     for l in range(NB):
@@ -580,7 +579,7 @@ def _object_from_encoders(Pn, qm, dqm, XV):
         XV[3, l], XV[4, l], XV[5, l] = vt0 + ry * vt2, vt1 - rx * vt2, vt2
 
 
-@njit(cache=True, error_model="numpy", fastmath=FM)
+@njit(cache=True, error_model="numpy")
 def _inverse_dynamics_arm(A, i, CG, tau):
     """``τ_v`` of arm ``i`` at ``θ̈_c = B ẍ_c + Ḃ ẋ_o`` (SPEC §2) and ``G_i = J_tipᵀ J_oi⁻ᵀ``."""
     o = 3 * i
@@ -602,7 +601,7 @@ def _inverse_dynamics_arm(A, i, CG, tau):
             A[i, S_GG + 3 * r_ + 2, l] = A[i, S_JT + 6 + r_, l]
 
 
-@njit(cache=True, error_model="numpy", fastmath=FM)
+@njit(cache=True, error_model="numpy")
 def _control(Pn, m, ci, cf, Xb, t, qm, dqm, hm, integral, Ac, CG, XV, X6, y6, L, LLt, rl, DtAt, lamS, Dn1, rn1,
              AAinv, T11, piv, bad, cbad, tau, lam_out, fb, xd, dxd, ddxd):
     """:func:`coopmanip.kernels.control.control_step` for every lane (``cbad[l]`` = 1 where it fails)."""
