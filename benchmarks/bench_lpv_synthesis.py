@@ -1,21 +1,21 @@
-"""Timing of the quasi-LPV synthesis on the paper's grid (§6.1).
+"""Timing of the quasi-LPV synthesis on the paper's grid (§6.1), for the UArm II model.
 
 Run:  python benchmarks/bench_lpv_synthesis.py [--repeat N]
 
-Cases (same synthetic 6-state model, A(ρ) = [[−M(ρ)⁻¹C(ρ, v̄), 0], [I, 0]]):
+Cases (A(ρ) of eq. (22) for the nominal two-arm UArm II system at mid-path, P = ±0.08 m ×
+±0.08 m × ±9° as in the bundled scenarios, ν of the paper):
   paper grid      3 points per axis, 27 × 8 = 216 LMIs (19), with back-off
   paper grid, γ_min only   the same without the back-off re-solve
   baseline        2 points per axis, 8 × 8 = 64 LMIs, with back-off
 
-"construction" is everything before the solver calls (A(ρ) on the dense
-grid, the LMI coefficient tensors, the conversion to the solver's format),
-"solve" the solver calls, "check" the numpy certificate on both grids.
+"construction" is everything before the solver calls (A(ρ) on both grids, the LMI
+coefficient tensors, the conversion to the solver's format), "solve" the solver calls,
+"check" the numpy certificate on both grids. No disk cache is used.
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import platform
 import statistics
@@ -23,40 +23,18 @@ import time
 
 import numpy as np
 
+from coopmanip.controllers.design import error_input_matrix, quasi_lpv_a
+from coopmanip.model.uarm2 import paper_task, uarm2_system
 from coopmanip.synthesis.lpv import LpvOptions, synthesize_lpv
 
-B = np.vstack([np.eye(3), np.zeros((3, 3))])
+B = error_input_matrix()
 MATS = dict(B1=B, B2=B, C1=np.eye(6), C2=np.zeros((3, 6)))
-V_BAR = np.array([0.2, 0.2, 0.5])
+RHO = (0.08, 0.08, np.radians(9.0))
+a_of_rho = quasi_lpv_a(uarm2_system(), paper_task())
 
 
-def _inertia(r: np.ndarray) -> np.ndarray:
-    c, s = math.cos(r[2]), math.sin(r[2])
-    return np.array(
-        [
-            [1.6 + 0.8 * r[0], 0.2 * r[1], 0.02 * s],
-            [0.2 * r[1], 1.6 + 0.8 * r[1], 0.02 * c],
-            [0.02 * s, 0.02 * c, 0.03],
-        ]
-    )
-
-
-def _inertia_gradient(r: np.ndarray) -> np.ndarray:
-    c, s = math.cos(r[2]), math.sin(r[2])
-    d0 = np.zeros((3, 3))
-    d0[0, 0] = 0.8
-    d1 = np.array([[0.0, 0.2, 0.0], [0.2, 0.8, 0.0], [0.0, 0.0, 0.0]])
-    d2 = np.array([[0.0, 0.0, 0.02 * c], [0.0, 0.0, -0.02 * s], [0.02 * c, -0.02 * s, 0.0]])
-    return np.array([d0, d1, d2])
-
-
-def a_of_rho(r: np.ndarray) -> np.ndarray:
-    dM = _inertia_gradient(r)
-    christoffel = 0.5 * (np.transpose(dM, (1, 2, 0)) + np.transpose(dM, (1, 0, 2)) - dM)
-    out = np.zeros((6, 6))
-    out[:3, :3] = -np.linalg.solve(_inertia(r), christoffel @ V_BAR)
-    out[3:, :3] = np.eye(3)
-    return out
+def options(**kw) -> LpvOptions:
+    return LpvOptions(rho_lower=tuple(-np.array(RHO)), rho_upper=RHO, **kw)
 
 
 def _run(options: LpvOptions, repeat: int) -> dict[str, float | str | int]:
@@ -98,9 +76,9 @@ def main() -> None:
     print(f"median of {args.repeat} runs; times in seconds\n")
 
     cases = [
-        ("paper grid 3×3×3", LpvOptions()),
-        ("paper grid, γ_min only", LpvOptions(backoff=1.0)),
-        ("baseline 2×2×2", LpvOptions(grid_points=2)),
+        ("paper grid 3×3×3", options()),
+        ("paper grid, γ_min only", options(backoff=1.0)),
+        ("baseline 2×2×2", options(grid_points=2)),
     ]
     header = (
         f"{'case':24s} {'LMIs':>18s} {'build':>7s} {'solve':>7s} {'check':>7s} {'total':>7s} "
