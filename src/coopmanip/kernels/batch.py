@@ -42,7 +42,7 @@ from coopmanip.kernels.chain import (
     STATUS_NONFINITE, STATUS_OK, STATUS_SPEED, STATUS_UNREACHABLE, TWO_PI, solve_inplace,
 )
 from coopmanip.kernels.control import (
-    BASIS_AFFINE, BASIS_PAPER, CF_DT, CF_KD, CF_KP, CF_RINV, CF_SQ, CF_T11INV, CF_T12, CI_BASIS, CI_LAW,
+    BASIS_PAPER, CF_DT, CF_KD, CF_KP, CF_RINV, CF_SQ, CF_T11INV, CF_T12, CI_BASIS, CI_LAW,
     CI_LISTS, CI_NC, CI_NP, CI_NU, CI_SQ, LAW_COMPUTED_TORQUE, LAW_GAME, quintic,
 )
 from coopmanip.kernels.loop import IX_EHOS, IX_ETAU, IX_FINAL_ERR, IX_L2SQ, IX_RATE, IX_RHO, N_INDEX, sensor_noise
@@ -306,9 +306,8 @@ def _chain_arm(P, A, i, m, x, v, qn, with_q):
 
 @njit(cache=True, error_model="numpy")
 def _joint_angles(P, A, i, qn, q_out):
-    """Joint angles of arm ``i`` from the link directions, each in the revolution of ``q_near``."""
+    """Joint angles q1, q2 of arm ``i`` from the link directions (``_joint_wrap`` puts them in ``q_near``'s revolution)."""
     a = ARM_STRIDE * i
-    o = 3 * i
     for l in range(NB):
         c1, s1, c2, s2 = A[i, S_TRIG, l], A[i, S_TRIG + 1, l], A[i, S_TRIG + 2, l], A[i, S_TRIG + 3, l]
         bt = P[a + O_BASE + 2, l]
@@ -927,7 +926,6 @@ def _run_block(Pt, Pn, m, ci, cf, Xb, dist, shared, x0, q0, dt, steps, substeps,
     st_out = np.zeros(NB, dtype=np.int64)
     step_out = np.full(NB, steps, dtype=np.int64)
     xd, dxd, ddxd = np.empty(3), np.empty(3), np.empty(3)
-    xs_sub = np.zeros((3, NB))
     hstep = dt / substeps
     for k in range(steps + 1):
         t = k * dt
