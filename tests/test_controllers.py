@@ -99,38 +99,44 @@ def _reduced_disturbance(system, traj):
     return np.array(out_tau), np.array(out_M)
 
 
+def _disturbed_run(law, under):
+    """The paper's task with the paper's disturbances on the nominal plant (x̃(0) = 0).
+
+    Returns ``(t, e, de, x̃, τ̂_d, M̂)`` per sample.
+    """
+    system = uarm2_system(underactuated=under)
+    ctl = CooperativeController(system, paper_task(), law, None, DT)
+    traj = simulate(Plant(system, disturbance=paper_disturbance()), ctl, 5.0)
+    e, de = traj.x_o - traj.x_o_des, traj.dx_o - traj.dx_o_des
+    tau_d, M = _reduced_disturbance(system, traj)
+    return traj.t, e, de, np.hstack([de, e]), tau_d, M
+
+
+def _l2_ratio(t, z2, w):
+    """‖z‖₂ / ‖w‖₂ from ‖z(t)‖² samples and w(t) (trapezoid rule)."""
+    return np.sqrt(np.trapezoid(z2, t) / np.trapezoid(np.sum(w**2, axis=1), t))
+
+
 @pytest.mark.parametrize("under", [False, True], ids=["full", "under"])
 def test_game_theory_attenuation_below_gamma(under, game):
     """Eq. (26): ∫(x̃ᵀQx̃ + uᵀRu) ≤ γ² ∫ wᵀw with w = M̂ T11 M̂⁻¹ τ̂_d and x̃(0) = 0 (paper §5)."""
-    system = uarm2_system(underactuated=under)
-    ctl = CooperativeController(system, paper_task(), GameTheoryLaw(game), None, DT)
-    traj = simulate(Plant(system, disturbance=paper_disturbance()), ctl, 5.0)
-    e, de = traj.x_o - traj.x_o_des, traj.dx_o - traj.dx_o_des
-    xt = np.hstack([de, e])
+    t, e, de, xt, tau_d, M = _disturbed_run(GameTheoryLaw(game), under)
     s = de @ game.T11.T + e @ game.T12.T
     u = -np.linalg.solve(game.R, s.T).T
-    tau_d, M = _reduced_disturbance(system, traj)
     w = np.einsum("kab,bc,kcd,kd->ka", M, game.T11, np.linalg.inv(M), tau_d)
     z2 = np.einsum("ka,ab,kb->k", xt, game.Q, xt) + np.einsum("ka,ab,kb->k", u, game.R, u)
-    ratio = np.sqrt(np.trapezoid(z2, traj.t) / np.trapezoid(np.sum(w**2, axis=1), traj.t))
-    assert 0 < ratio <= game.gamma
+    assert 0 < _l2_ratio(t, z2, w) <= game.gamma
 
 
 @pytest.mark.parametrize("under", [False, True], ids=["full", "under"])
 def test_lpv_attenuation_below_gamma(under, lpv):
     """Eq. (18): ‖z‖₂ ≤ γ ‖w‖₂ with z = [x̃; u], w = M̂⁻¹ τ̂_d (eq. 22), x̃(0) = 0; ρ stays in P."""
-    system = uarm2_system(underactuated=under)
-    ctl = CooperativeController(system, paper_task(), LpvLaw(lpv), None, DT)
-    traj = simulate(Plant(system, disturbance=paper_disturbance()), ctl, 5.0)
-    e, de = traj.x_o - traj.x_o_des, traj.dx_o - traj.dx_o_des
+    t, e, de, xt, tau_d, M = _disturbed_run(LpvLaw(lpv), under)
     assert np.all(np.abs(e) <= np.array(RHO)), "ρ left P: the certificate would not apply"
-    xt = np.hstack([de, e])
     u = np.array([lpv.gain(r) @ x for r, x in zip(e, xt)])
-    tau_d, M = _reduced_disturbance(system, traj)
     w = np.linalg.solve(M, tau_d[..., None])[..., 0]
     z2 = np.sum(xt**2, axis=1) + np.sum(u**2, axis=1)
-    ratio = np.sqrt(np.trapezoid(z2, traj.t) / np.trapezoid(np.sum(w**2, axis=1), traj.t))
-    assert 0 < ratio <= lpv.gamma
+    assert 0 < _l2_ratio(t, z2, w) <= lpv.gamma
 
 
 def test_lpv_design_for_uarm2_is_certified(lpv):

@@ -19,7 +19,7 @@ from coopmanip.forces import object_wrenches, split_wrench
 from coopmanip.model.system import chain_terms
 from coopmanip.plant import Plant, SimulationError
 
-__all__ = ["SensorNoise", "Trajectory", "simulate"]
+__all__ = ["SensorNoise", "Trajectory", "simulate", "SimulationError"]
 
 
 @dataclass(frozen=True)
@@ -29,7 +29,6 @@ class SensorNoise:
     q: float = 0.0  # rad, encoders
     dq: float = 0.0  # rad/s, joint-velocity estimate
     h: float = 0.0  # N or N m, wrench sensors
-
 
 
 @dataclass(frozen=True)
@@ -167,5 +166,3 @@ def _simulate_reference(plant, controller, steps, sensors, seed, progress) -> Tr
             progress(t)
     return Trajectory(t=np.arange(N) * dt, **rec)
 
-
-__all__ += ["SimulationError"]

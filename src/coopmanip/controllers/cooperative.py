@@ -110,7 +110,7 @@ class CooperativeController:
         """One control instant: sensors in, torques out."""
         sys_ = self.system
         x_o, dx_o = object_state(sys_, meas.q, meas.dq)
-        terms = chain_terms(sys_, x_o, dx_o, q=None if meas.q is None else meas.q)  # IK nearest the encoders
+        terms = chain_terms(sys_, x_o, dx_o, q=meas.q)  # joints by IK, on the branch nearest the encoders
         x_d, dx_d, ddx_d = self.task.reference(meas.t)
         e, de = x_o - x_d, dx_o - dx_d
         dyn = reduced_dynamics(terms)

@@ -185,21 +185,28 @@ def grasp_poses(system: CooperativeSystem, x_o) -> np.ndarray:
     return out
 
 
+def _grasp_lever(system: CooperativeSystem, x_o, i: int) -> np.ndarray:
+    """``R(φ_o) r_i``: grasp point i relative to the object's COM, world axes."""
+    return _rot(float(x_o[2])) @ system.obj.grasps[i][:2]
+
+
 def object_jacobian(system: CooperativeSystem, x_o, i: int) -> np.ndarray:
     """``J_oi = ∂ grasp_i / ∂x_o`` (3 × 3), eq. (1)."""
-    R = _rot(float(x_o[2]))
-    rx, ry, _ = system.obj.grasps[i]
-    Rr = R @ (rx, ry)
+    Rr = _grasp_lever(system, x_o, i)
     return np.array([[1.0, 0.0, -Rr[1]], [0.0, 1.0, Rr[0]], [0.0, 0.0, 1.0]])
+
+
+def object_jacobian_dot(system: CooperativeSystem, x_o, dx_o, i: int) -> np.ndarray:
+    """``J̇_oi``: only its rotation column moves, ``[−R r_i φ̇; 0]``."""
+    Rr = _grasp_lever(system, x_o, i)
+    dJ = np.zeros((3, 3))
+    dJ[:2, 2] = -Rr * float(dx_o[2])
+    return dJ
 
 
 def object_jacobian_dot_xdot(system: CooperativeSystem, x_o, dx_o, i: int) -> np.ndarray:
     """``J̇_oi ẋ_o = [−R r_i φ̇²; 0]``: grasp-point acceleration at zero object acceleration."""
-    R = _rot(float(x_o[2]))
-    rx, ry, _ = system.obj.grasps[i]
-    Rr = R @ (rx, ry)
-    w = float(dx_o[2])
-    return np.array([-Rr[0] * w * w, -Rr[1] * w * w, 0.0])
+    return object_jacobian_dot(system, x_o, dx_o, i) @ np.asarray(dx_o, dtype=float)
 
 
 def _wrap(angle):
@@ -300,14 +307,8 @@ def chain_terms(system: CooperativeSystem, x_o, dx_o, q=None, dq=None) -> ChainT
     Bq, Bqd = [], []
     for i in range(m):
         bq = np.linalg.solve(Jt[i], J_oi[i])
-        w = float(dx_o[2])
-        R = _rot(float(x_o[2]))
-        rx, ry, _ = system.obj.grasps[i]
-        Rr = R @ (rx, ry)
-        dJ_oi = np.zeros((3, 3))
-        dJ_oi[0, 2], dJ_oi[1, 2] = -Rr[0] * w, -Rr[1] * w
         Bq.append(bq)
-        Bqd.append(np.linalg.solve(Jt[i], dJ_oi - Jtd[i] @ bq))
+        Bqd.append(np.linalg.solve(Jt[i], object_jacobian_dot(system, x_o, dx_o, i) - Jtd[i] @ bq))
     B = np.vstack([np.eye(n), *Bq])
     Bdot = np.vstack([np.zeros((n, n)), *Bqd])
     M_o = np.diag([system.obj.mass, system.obj.mass, system.obj.inertia])
