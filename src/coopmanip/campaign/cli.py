@@ -18,6 +18,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from coopmanip.files import Terminated, sigterm_unwinds
+
 __all__ = ["add_campaign_parser", "run", "load_campaign_scenario", "EXIT_USAGE"]
 
 EXIT_USAGE = 2
@@ -74,18 +76,16 @@ def load_campaign_scenario(name_or_path: str, overrides: list[str] = ()) -> tupl
 
 
 def _check_args(args) -> None:
-    from coopmanip.campaign.runner import CampaignError
+    """The options in the runner's ranges (:func:`coopmanip.campaign.runner.check_options`), named as flags."""
+    from coopmanip.campaign.runner import CampaignError, check_options
 
-    if args.samples < 1:
-        raise CampaignError(f"--samples: must be ≥ 1, got {args.samples}")
-    if args.chunk_size < 1:
-        raise CampaignError(f"--chunk-size: must be ≥ 1, got {args.chunk_size}")
-    if args.workers is not None and args.workers < 1:
-        raise CampaignError(f"--workers: must be ≥ 1, got {args.workers}")
-    if args.seed is not None and args.seed < 0:
-        raise CampaignError(f"--seed: must be ≥ 0, got {args.seed}")
-    if args.workers is not None and args.scheduler is not None:
-        raise CampaignError("--workers: sets the size of a local cluster; leave it out with --scheduler")
+    flags = {"samples": "--samples", "chunk_size": "--chunk-size", "seed": "--seed", "workers": "--workers"}
+    try:
+        check_options(args.samples, args.chunk_size, 0 if args.seed is None else args.seed, args.workers,
+                      args.scheduler)
+    except CampaignError as err:
+        key, sep, rest = str(err).partition(":")
+        raise CampaignError(f"{flags.get(key, key)}{sep}{rest}".replace("a scheduler", "--scheduler")) from None
 
 
 class _Bar:
@@ -140,10 +140,13 @@ def run(args: argparse.Namespace) -> int:
                                   chunk_size=args.chunk_size, workers=args.workers, scheduler=scheduler,
                                   progress=bar)
             written = out / "summary.md"
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as err:
         bar.close()
-        print("coopmanip: error: interrupted; run the same command again to resume", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        what, status = ("terminated (SIGTERM)", 143) if isinstance(err, Terminated) else ("interrupted",
+                                                                                        EXIT_INTERRUPTED)
+        print(f"coopmanip: error: {what}; the finished chunks are kept: run the same command again to resume",
+              file=sys.stderr)
+        return status
     except (CampaignError, UncertaintyError, ValueError, OSError) as err:
         bar.close()
         for line in [ln for ln in str(err).splitlines() if ln.strip()] or [type(err).__name__]:
@@ -160,7 +163,8 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     add_campaign_parser(sub)
     args = parser.parse_args(argv)
-    return args.func(args)
+    with sigterm_unwinds():
+        return args.func(args)
 
 
 if __name__ == "__main__":
