@@ -40,6 +40,7 @@ Only public coopmanip functions are used, so the same script times an older chec
 from __future__ import annotations
 
 import argparse
+import inspect
 import time
 
 import numpy as np
@@ -229,11 +230,15 @@ def closed_loop(duration: float) -> dict:
     parts = {name: np.empty(steps) for name in ("plant RK4 step", "plant outputs (sensor wrench, h)",
                                                 "controller step", "whole control step")}
     state, integral, tau = plant.initial_state(task.reference(0.0)[0]), ctl.initial_integral(), np.zeros(truth.n_q)
+    # as simulate() calls the controller: with the task evaluated on the whole grid where the step accepts it
+    given = "reference" in inspect.signature(ctl.step).parameters
+    ref = task.reference(np.arange(steps) * DT)
     for k in range(steps):
         t0 = clock()
         h = plant.outputs(state, tau).h  # the sensors' wrench under the held torque
         t1 = clock()
-        out = ctl.step(Measurement(k * DT, state.q, state.dq, h), integral)
+        meas = Measurement(k * DT, state.q, state.dq, h)
+        out = ctl.step(meas, integral, reference=(ref[0][k], ref[1][k], ref[2][k])) if given else ctl.step(meas, integral)
         t2 = clock()
         tau, integral = out.tau, out.integral
         plant.outputs(state, tau)  # the recorded wrench under the new torque

@@ -274,3 +274,34 @@ def test_a_stage_out_of_reach_stops_the_run_naming_the_time_and_the_arm(two):
     with pytest.raises(SimulationError, match=r"^t = \d+\.\d{4} s: (arm \d: tip pose|object pitch|joint speed)"):
         for _ in range(3000):
             state = plant.step(state, tau, 1e-3)
+
+
+def test_closed_loop_is_the_numpy_closed_loop():
+    """simulate(engine="reference") of the spatial example (computed torque, squeeze law, friction and a
+    parameter error in the plant), 0.2 s, against the same run with the plant and the controller on the
+    numpy path (their compiled chain switched off): the same trajectory to round-off (measured ≲ 1e-16 m
+    and ≲ 1e-13 N m over 2.5 s). The Coulomb band is v_s = 0.2 rad/s here: with the URDF default 0.01,
+    1 ms steps do not resolve it, and the loop then amplifies round-off itself (a 1e-15 relative change
+    of the Coulomb coefficient moves the box by ≈ 3 mm over 2.5 s, in either path), so no two
+    implementations agree beyond the first tens of milliseconds there."""
+    from coopmanip.controllers.cooperative import CooperativeController, SqueezeLaw
+    from coopmanip.controllers.laws import ComputedTorqueLaw
+    from coopmanip.simulation import simulate
+
+    nominal = ur5e_box_system(2)
+    truth = ur5e_box_system(2, viscous=0.5, coulomb=0.3, coulomb_velocity=0.2, mass_scale=1.1, inertia_scale=1.1,
+                            object_mass_scale=1.2)
+
+    def run(compiled: bool):
+        ctl = CooperativeController(nominal, box_task(), ComputedTorqueLaw(np.full(6, 100.0), np.full(6, 20.0)),
+                                    SqueezeLaw(0.9, 0.5), dt=1e-3)
+        plant = Plant(truth)
+        if not compiled:
+            object.__setattr__(ctl, "_chain", None)
+            object.__setattr__(plant, "_chain", None)
+        return simulate(plant, ctl, 0.2, engine="reference")
+
+    fast, slow = run(True), run(False)
+    for name in ("x_o", "dx_o", "q", "dq", "tau", "h", "h_oS", "lam"):
+        want = getattr(slow, name)
+        np.testing.assert_allclose(getattr(fast, name), want, atol=1e-11 * (1 + np.abs(want).max()), err_msg=name)
