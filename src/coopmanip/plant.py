@@ -220,9 +220,11 @@ class Plant:
 
         The stages' states and accelerations live in one array (``x, v, a1 … a4, x_k, v_k``,
         :func:`~coopmanip.model.chain_kernels.rk4_stage`, the same expressions as the generic
-        path). Each stage's inverse kinematics starts from the second-order prediction
-        ``q + B Δx_o + ½ δt² c`` (``q̇ = B ẋ_o``, ``q̈ = B ẍ_o + c`` at the step's start), so that
-        Newton's method needs one iteration to reach the same round-off floor.
+        path). Each stage's inverse kinematics starts from a prediction of its joints from an
+        earlier point, so that Newton's method reaches the same round-off floor in one iteration or
+        none: stage 2 from the step's start and stage 4 from stage 3, ``q_b + B_b Δx_o + ½ δt² c_b``
+        (``q̇ = B ẋ_o``, ``q̈ = B ẍ_o + c``; error O(δt³), δt = h/2); stage 3 from stage 2 and the
+        step's end from stage 4, ``q_b + B_b Δx_o``, their poses being O(h²) and O(h³) apart.
         """
         chain = self._chain
         h = dt / self.substeps
@@ -234,12 +236,19 @@ class Plant:
             else:
                 a1 = self._accelerations(state, tau + self.tau_d(t))
             rk[2] = a1.ddx_o
+            x, B, c = rk[0].copy(), a1.B, a1.c
             tau_mid = tau + self.tau_d(t + h / 2)
-            for stage, t_k, tau_k in ((2, t + h / 2, tau_mid), (3, t + h / 2, tau_mid), (4, t + h, None)):
-                joints = self._stage_joints(stage, t_k, h, rk, q, a1)
-                chain.stage_accelerations(stage, rk, *joints, tau + self.tau_d(t + h) if tau_k is None else tau_k)
+            q2, dq2, J2 = self._stage_joints(2, t + h / 2, h, rk, x, q, B, c, h * h / 8)
+            x2 = rk[6].copy()
+            B2, _ = chain.stage_accelerations(2, rk, q2, dq2, J2, tau_mid)
+            q3, dq3, J3 = self._stage_joints(3, t + h / 2, h, rk, x2, q2, B2, c, 0.0)
+            x3 = rk[6].copy()
+            B3, c3 = chain.stage_accelerations(3, rk, q3, dq3, J3, tau_mid)
+            q4, dq4, J4 = self._stage_joints(4, t + h, h, rk, x3, q3, B3, c3, h * h / 8)
+            x4 = rk[6].copy()
+            B4, _ = chain.stage_accelerations(4, rk, q4, dq4, J4, tau + self.tau_d(t + h))
             t = t + h
-            joints = self._stage_joints(5, t, h, rk, q, a1)
+            joints = self._stage_joints(5, t, h, rk, x4, q4, B4, c, 0.0)
             if joints is None:
                 raise SimulationError(f"t = {t:.4f} s: the state is not finite; the run diverged")
             q, dq, J = joints
@@ -251,11 +260,14 @@ class Plant:
             )
         return PlantState(t, x, v, q, dq, _Held(chain, J))
 
-    def _stage_joints(self, stage, t, h, rk, q, a1):
+    def _stage_joints(self, stage, t, h, rk, x_b, q_b, B_b, c_b, s_b):
         try:
-            return self._chain.stage_joints(stage, h, rk, q, a1)
+            joints = self._chain.stage_joints(stage, h, rk, x_b, q_b, B_b, c_b, s_b)
         except KinematicsError as err:
             raise SimulationError(f"t = {t:.4f} s: {err}") from None
+        if joints is None and stage < 5:  # a non-finite stage state: the inverse kinematics refuses it
+            raise SimulationError(f"t = {t:.4f} s: the state is not finite; the run diverged")
+        return joints
 
     def step(self, state: PlantState, tau, dt: float) -> PlantState:
         """Advance by ``dt`` with the torque ``tau`` held (zero-order hold), RK4."""

@@ -769,17 +769,17 @@ def object_wrenches(x_o, r_body, h, h_o) -> None:
 
 
 @njit(**_OPTS)
-def rk4_stage(k, h, rk, q, B, c, r_body, R_grasp, cand, R_t, p_t) -> bool:
+def rk4_stage(k, h, rk, x_b, q_b, B_b, c_b, s_b, r_body, R_grasp, cand, R_t, p_t) -> bool:
     """The object state of RK4 stage ``k`` (2, 3, 4; 5: the step's end) and the inverse kinematics' start.
 
     ``rk`` rows: ``x, v`` at the step's start, ``a1 … a4`` (the stages' ``ẍ_o``), then the stage's
     ``x_k, v_k`` (written here): ``x2 = x + h/2 v, v2 = v + h/2 a1``; ``x3 = x + h/2 v2,
     v3 = v + h/2 a2``; ``x4 = x + h v3, v4 = v + h a3``; the end ``x + h/6 (v + 2 v2 + 2 v3 + v4)``,
     ``v + h/6 (a1 + 2 a2 + 2 a3 + a4)`` (the expressions of :meth:`coopmanip.plant.Plant.step`,
-    in the same order). The seed ``cand`` is the second-order prediction
-    ``q + B (x_k − x) + ½ δt² c`` (``q̇ = B ẋ_o``, ``q̈ = B ẍ_o + c`` at the step's start, ``δt``
-    the stage's time from it); ``R_t``, ``p_t`` are the grasp targets at ``x_k``. Returns whether
-    ``x_k`` and ``v_k`` are finite.
+    in the same order). The seed ``cand`` of the inverse kinematics is the prediction
+    ``q_b + B_b (x_k − x_b) + s_b c_b`` from a base point ``x_b`` whose joints ``q_b`` and
+    ``B_b`` (``q̇ = B ẋ_o``), ``c_b`` (``q̈ = B ẍ_o + c``) are known; ``R_t``, ``p_t`` are the grasp
+    targets at ``x_k``. Returns whether ``x_k`` and ``v_k`` are finite.
     """
     x, v, a1, a2, a3, a4, xk, vk = rk[0], rk[1], rk[2], rk[3], rk[4], rk[5], rk[6], rk[7]
     finite = True
@@ -802,15 +802,13 @@ def rk4_stage(k, h, rk, q, B, c, r_body, R_grasp, cand, R_t, p_t) -> bool:
             xk[j] = x[j] + h / 6 * (v[j] + 2 * v2 + 2 * v3 + v4)
             vk[j] = v[j] + h / 6 * (a1[j] + 2 * a2[j] + 2 * a3[j] + a4[j])
         finite = finite and np.isfinite(xk[j]) and np.isfinite(vk[j])
-    dt = h / 2 if k <= 3 else h
-    half = 0.5 * dt * dt
     m = r_body.shape[0]
     for i in range(m):
         for a in range(6):
-            s = q[6 * i + a]
+            s = q_b[6 * i + a]
             for b in range(6):
-                s += B[i, a, b] * (xk[b] - x[b])
-            cand[i, a] = s + half * c[i, a]
+                s += B_b[i, a, b] * (xk[b] - x_b[b])
+            cand[i, a] = s + s_b * c_b[i, a]
     grasp_targets(xk, r_body, R_grasp, R_t, p_t)
     return finite
 

@@ -177,11 +177,12 @@ class SpatialChain:
         rk[0], rk[1] = x_o, dx_o
         return rk
 
-    def stage_joints(self, k: int, h: float, rk, q, acc: ChainAccelerations):
+    def stage_joints(self, k: int, h: float, rk, x_b, q_b, B_b, c_b, s_b: float):
         """Stage ``k``'s object state into ``rk`` and its joints ``(q_k, q̇_k, J_tip)`` by inverse kinematics
-        from the prediction of ``acc`` (the step's first stage); ``None`` if the state is not finite."""
+        from the prediction ``q_b + B_b (x_k − x_b) + s_b c_b`` (:func:`~coopmanip.model.chain_kernels.rk4_stage`);
+        ``None`` if the state is not finite."""
         cand = self._cand
-        if not rk4_stage(k, h, rk, q, acc.B, acc.c, self._r, self._Rg, cand, self._R_t, self._p_t):
+        if not rk4_stage(k, h, rk, x_b, q_b, B_b, c_b, s_b, self._r, self._Rg, cand, self._R_t, self._p_t):
             return None
         x_k = rk[6]
         if not abs(x_k[4]) <= self._pitch_limit:
@@ -195,8 +196,10 @@ class SpatialChain:
             raise np.linalg.LinAlgError("Singular matrix")
         return q_k, dq_k, J_tip
 
-    def stage_accelerations(self, k: int, rk, q_k, dq_k, J_tip, tau) -> None:
-        """``ẍ_o`` of stage ``k`` (its state in ``rk``, its joints from :meth:`stage_joints`) into ``rk[k + 1]``."""
+    def stage_accelerations(self, k: int, rk, q_k, dq_k, J_tip, tau):
+        """``ẍ_o`` of stage ``k`` (its state in ``rk``, its joints from :meth:`stage_joints`) into ``rk[k + 1]``;
+        returns the stage's ``(B, c)`` (``q̇ = B ẋ_o``, ``q̈ = B ẍ_o + c``; work arrays, valid until the next
+        call)."""
         tip_acc = self._tip_acc
         for i, dynamics in enumerate(self._dynamics):
             tip_acc[i] = dynamics(q_k[6 * i: 6 * i + 6], dq_k[6 * i: 6 * i + 6])
@@ -205,6 +208,7 @@ class SpatialChain:
                                          self._viscous, self._coulomb, self._coulomb_velocity, self._mass,
                                          self._inertia, self._r, self._gravity, rk[k + 1], *s):
             raise np.linalg.LinAlgError("Singular matrix")
+        return s[3], s[4]
 
     def object_state(self, q, dq, *, arm: int = 0):
         """``(x_o, ẋ_o)`` from the joints of one arm (:func:`~coopmanip.model.system.object_state`)."""
