@@ -1,15 +1,17 @@
-"""Cost of the numpy spatial path: two (and three) UR5e arms holding a 1.5 kg box, numpy plant and controller.
+"""Cost of the spatial path: two (and three) UR5e arms holding a 1.5 kg box, plant and controller.
 
 Prints, beside the planar UArm II baseline measured in the same run: one arm evaluation
-(Pinocchio, ``UrdfArm.terms``), one Newton inverse kinematics from the previous solution,
-one chain evaluation (``chain_terms``), one constrained-dynamics solve, one RK4 step of the
-plant, one controller step, and a closed-loop run at 1 ms (squeeze law, friction and
-parameter error in the plant; reference engine): game theory with the paper's weights for
-the UArm II, computed torque (K_p = 100 s⁻², K_d = 20 s⁻¹, the hybrid baseline's gains) for
-the UR5e pair, whose links are ~20× heavier than the UArm II's, so the paper's SI weights
-leave them far too soft under gravity with a mass error (the box drifts by ≈ 7 cm/s). The
-cost of a step does not depend on the law. Best of several repeats (the machines are
-shared: compare ratios).
+(Pinocchio, ``UrdfArm.terms``), one Newton inverse kinematics from a nearby seed, the numpy
+oracle's chain evaluation (``chain_terms``) and constrained-dynamics solve
+(``constrained_dynamics``), one RK4 step of the plant and one controller step (for URDF arms
+both through ``coopmanip.model.spatial_chain``: Pinocchio per arm, the cooperative algebra
+compiled; the numpy oracle for the planar arms), and a closed-loop run at 1 ms (squeeze law,
+friction and parameter error in the plant; reference engine): game theory with the paper's
+weights for the UArm II, computed torque (K_p = 100 s⁻², K_d = 20 s⁻¹, the hybrid baseline's
+gains) for the UR5e pair, whose links are ~20× heavier than the UArm II's, so the paper's SI
+weights leave them far too soft under gravity with a mass error (the box drifts by ≈ 7 cm/s).
+The cost of a step does not depend on the law. Best of several repeats (the machines are
+shared: compare ratios). The MuJoCo comparison is ``bench_spatial_mujoco.py``.
 
     python benchmarks/bench_spatial.py [--duration 5]
 """
@@ -66,8 +68,8 @@ def costs(label, system, task):
     rows = [
         ("arm terms (J, J̇, J̇q̇, M, C, g)", best_us(lambda: arm.terms(q[sl], dq[sl], system.gravity), 2000)),
         ("inverse kinematics, one arm", best_us(lambda: arm.inverse_kinematics(target, q_near=q[sl] + 1e-4), 500)),
-        ("chain_terms (one chain evaluation)", best_us(lambda: chain_terms(system, x, v, q, dq))),
-        ("constrained_dynamics", best_us(lambda: constrained_dynamics(system, x, v, q, dq, tau))),
+        ("chain_terms (numpy oracle)", best_us(lambda: chain_terms(system, x, v, q, dq))),
+        ("constrained_dynamics (numpy oracle)", best_us(lambda: constrained_dynamics(system, x, v, q, dq, tau))),
         ("plant RK4 step", best_us(lambda: plant.step(state, tau, DT), 50)),
         ("controller step", best_us(lambda: ctl.step(meas, integral), 50)),
     ]
@@ -94,7 +96,7 @@ def main() -> None:
     costs("planar baseline: two UArm II (analytic arms)", uarm2_system(underactuated=True), paper_task())
     costs("two UR5e arms and a 1.5 kg box (URDF arms, Pinocchio)", ur5e_box_system(2), box_task())
     costs("three UR5e arms and a 1.5 kg box", ur5e_box_system(3), box_task())
-    print("\nclosed loop, reference (numpy) engine, squeeze law on, plant with friction and parameter error")
+    print("\nclosed loop, reference engine, squeeze law on, plant with friction and parameter error")
     closed_loop("two UArm II, game theory", uarm2_system(), uarm2_system(viscous=(0.01,) * 3, coulomb=(0.01,) * 3),
                 paper_task(), min(args.duration, 1.0), game(3))
     truth = ur5e_box_system(2, viscous=0.5, coulomb=0.3, mass_scale=1.1, inertia_scale=1.1, object_mass_scale=1.2)

@@ -16,6 +16,13 @@ plant serves planar and spatial systems. The
 state is advanced with classical RK4 between control instants (zero-order-hold
 torques; the physical disturbance ``τ_d(t)`` and friction are evaluated at every
 stage).
+
+For a spatial object held by six-joint URDF arms the plant evaluates the chain through
+:class:`~coopmanip.model.spatial_chain.SpatialChain` (Pinocchio per arm, the cooperative
+algebra compiled): the same equations, state and integrator, θ̈ and h from the same
+constrained system by block elimination, each RK4 stage's joints by Newton's method from
+a prediction of them; :func:`constrained_dynamics` and :func:`~coopmanip.model.system.joint_state`
+are its oracle (``tests/test_spatial_compiled.py``).
 """
 
 from __future__ import annotations

@@ -68,9 +68,12 @@ def simulate(
     """Run the closed loop from the task's start at rest for ``duration`` seconds.
 
     ``engine="compiled"`` (default) runs plant and controller in compiled code
-    (:mod:`coopmanip.kernels`); ``"reference"`` runs the numpy modules step by step
-    (slow, the readable oracle). Both give the same trajectory to round-off for the
-    same seed. Raises :class:`SimulationError` (naming the time) if the run diverges.
+    (:mod:`coopmanip.kernels`, planar analytic arms); ``"reference"`` runs the plant and
+    the controller step by step: the numpy modules (slow, the readable oracle), or, for a
+    spatial object held by URDF arms, the same equations through Pinocchio and the
+    compiled chain algebra of :mod:`coopmanip.model.spatial_chain` (tested against the
+    numpy modules). Both engines give the same trajectory to round-off for the same seed.
+    Raises :class:`SimulationError` (naming the time) if the run diverges.
     """
     dt = controller.dt
     steps = int(round(duration / dt))
