@@ -5,36 +5,42 @@ models the same system:
 
 * each arm is the URDF text the plant uses (``UrdfArm.urdf``), loaded by MuJoCo's own URDF
   importer (with the MuJoCo compiler directive ``fusestatic="false"``, so that ``tool0`` stays a
-  body) and attached to the world at the arm's base pose;
+  body) and attached to the world at the arm's base pose (``MjSpec.attach``);
 * the box is a free body with the same mass and inertia (about its COM, object axes);
 * each grasp is a weld equality constraint between the arm's ``tool0`` and the box, the relative
   pose being the grasp's (SPEC §5);
 * gravity (0, 0, −9.81), no contacts (the URDF has no collision geometry; contacts disabled), no
   joint limits (our plant has none), no damping or armature, 1 ms steps.
 
-MuJoCo's welds are soft constraints solved by its iterative solver (Newton, default solref and
-solimp), the loop closure holding to the solver's tolerance; our plant solves the constraint
-exactly and closes the loop by inverse kinematics at every RK4 stage. Two MuJoCo integrators are
-timed: ``Euler`` (its default, semi-implicit) and ``RK4`` (the same integrator as our plant).
+MuJoCo's welds are soft constraints solved by its iterative solver (Newton), the loop closure
+holding to the constraint's softness; our plant solves the constraint exactly and closes the loop
+by inverse kinematics at every RK4 stage. MuJoCo is timed with its default welds (solref 0.02 1,
+solimp 0.9 0.95: the box sags, the arms fall away from the holding torque within the run) and with
+stiff ones (solref 2 ms 1, solimp 0.9999 0.9999: accelerations within 4 % of the exact ones, the
+box held to mm), each with two integrators: ``Euler`` (its default, semi-implicit) and ``RK4``
+(the same integrator as our plant, four force evaluations a step).
 
 Before timing, the MuJoCo model is checked against Pinocchio: total mass, gravity torques
 ``g(q)`` and the joint-space inertia ``M(q)`` of each arm at the start pose, the weld residual at
-the start state, and the accelerations under the holding torque (where MuJoCo's soft welds and
-our exact constraint should agree to the constraint's softness).
+the start state, and the accelerations under the holding torque and under zero torque (where
+MuJoCo's soft welds and our exact constraint agree to the constraint's softness).
 
-Timed, in the same run:
+Timed, in the same run, each call separately (median and mean µs: the machines are shared, the
+median is the cost without the other jobs' interruptions):
 
-* MuJoCo: 5000 ``mj_step`` calls with a constant joint torque (the torque that holds the box at
-  rest, from the nominal model's eq. (6), applied as ``qfrc_applied``) and with zero torque;
-* coopmanip: the plant's RK4 step with the same constant torque (the box then stays at rest, so
-  its inverse kinematics converge at once), and the closed loop of the bundled example
-  (``simulate(..., engine="reference")``: computed torque, squeeze law, friction and a parameter
-  error in the plant, the 5 s ``box_task``), split into plant, controller and the rest.
+* MuJoCo: 5000 ``mj_step`` calls under a constant joint torque (the one that holds the box at
+  rest, from the nominal model's eq. (6), applied as ``qfrc_applied``);
+* coopmanip: the plant's RK4 step under the same torque (the box then stays at rest, so its
+  inverse kinematics converge at once); the closed loop of the bundled example (computed torque,
+  squeeze law, friction and a parameter error in the plant, the 5 s ``box_task``):
+  ``simulate(..., engine="reference")``'s wall and CPU time, then the same loop written out with
+  plant step, plant outputs and controller step timed call by call;
+* with ``--baseline SRC``, the coopmanip at ``SRC`` (e.g. the starting commit's ``src/``) the same
+  way, in a child process of this run, before this checkout's.
 
-    python benchmarks/bench_spatial_mujoco.py [--duration 5] [--plant-steps 1000]
+    python benchmarks/bench_spatial_mujoco.py [--duration 5] [--baseline <checkout>/src]
 
-Only public coopmanip functions are used, so the same script times an older checkout
-(``PYTHONPATH=<checkout>/src``).
+Only public coopmanip functions are used, so the same script times an older checkout.
 """
 
 from __future__ import annotations
@@ -133,7 +139,8 @@ def check(model, system, x_o, q, tau) -> list[str]:
     n_q = system.n_q
     lines = []
     masses = sum(float(a._ws.model.inertias[j].mass) for a in system.arms for j in range(1, a._ws.model.njoints))
-    lines.append(f"total mass: MuJoCo {model.body_mass.sum():.6f} kg, URDF links + box {masses + system.obj.mass:.6f} kg")
+    lines.append(f"total mass: MuJoCo {model.body_mass.sum():.6f} kg, "
+                 f"URDF links + box {masses + system.obj.mass:.6f} kg")
     _state_to_mujoco(model, data, system, x_o, q, np.zeros(n_q), np.zeros(6))
     full = np.zeros((model.nv, model.nv))
     mujoco.mj_fullM(model, data, full)
@@ -238,7 +245,10 @@ def closed_loop(duration: float) -> dict:
         h = plant.outputs(state, tau).h  # the sensors' wrench under the held torque
         t1 = clock()
         meas = Measurement(k * DT, state.q, state.dq, h)
-        out = ctl.step(meas, integral, reference=(ref[0][k], ref[1][k], ref[2][k])) if given else ctl.step(meas, integral)
+        if given:
+            out = ctl.step(meas, integral, reference=(ref[0][k], ref[1][k], ref[2][k]))
+        else:
+            out = ctl.step(meas, integral)
         t2 = clock()
         tau, integral = out.tau, out.integral
         plant.outputs(state, tau)  # the recorded wrench under the new torque
@@ -286,7 +296,8 @@ def main() -> None:
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=5.0, help="closed-loop run length, s (default 5)")
-    parser.add_argument("--plant-steps", type=int, default=1000, help="constant-torque plant steps timed (default 1000)")
+    parser.add_argument("--plant-steps", type=int, default=1000,
+                        help="constant-torque plant steps timed (default 1000)")
     parser.add_argument("--mujoco-steps", type=int, default=5000, help="MuJoCo steps timed (default 5000)")
     parser.add_argument("--baseline", metavar="SRC", help="also time the coopmanip at SRC (a checkout's src/) in "
                         "this run, before ours")

@@ -235,7 +235,7 @@ class Plant:
         """
         chain = self._chain
         h = dt / self.substeps
-        t, q = state.t, state.q
+        t, q, dq, J = state.t, state.q, state.dq, None
         rk = chain.rk4_start(state.x_o, state.dx_o)
         for k in range(self.substeps):
             if k:

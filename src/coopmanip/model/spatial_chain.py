@@ -27,7 +27,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from coopmanip.model.chain_kernels import (
-    rk4_stage,
     chain_matrices,
     constrained_accelerations,
     gather_dynamics,
@@ -36,6 +35,7 @@ from coopmanip.model.chain_kernels import (
     object_from_tip,
     object_wrenches,
     reduced_chain,
+    rk4_stage,
 )
 from coopmanip.model.interface import KinematicsError
 from coopmanip.model.objects import PITCH_MARGIN, SpatialObject, check_pitch_margin
@@ -130,6 +130,7 @@ class SpatialChain:
         self._nle_views = tuple(v[1] for v in views)
         self._g_views = tuple(v[2] for v in views)
         self._dynamics = tuple(a.dynamics_function(self.gravity) for a in self.arms)
+        self._terms = tuple(a.terms_function(self.gravity) for a in self.arms)
         self.n_q = system.n_q
 
     def joints(self, x_o, dx_o, q_seed):
@@ -252,9 +253,8 @@ class SpatialChain:
         q, dq, J_tip = self.joints(x_o, dx_o, q_near)
         m = self.m
         Jdot, tip_acc, C_arm = np.empty((m, 6, 6)), np.empty((m, 6)), np.empty((m, 6, 6))
-        gravity = self.gravity
-        for i, arm in enumerate(self.arms):
-            tip_acc[i], C_arm[i], Jdot[i] = arm.compute_terms(q[6 * i: 6 * i + 6], dq[6 * i: 6 * i + 6], gravity)
+        for i, terms in enumerate(self._terms):
+            tip_acc[i], C_arm[i], Jdot[i] = terms(q[6 * i: 6 * i + 6], dq[6 * i: 6 * i + 6])
         M_arm, g_arm = np.empty((m, 6, 6)), np.empty((m, 6))
         gather_dynamics(self._M_views, self._g_views, M_arm, g_arm)
         B, Bdot_dx, D = np.empty((m, 6, 6)), np.empty((m, 6)), np.empty((m, 6, 6))

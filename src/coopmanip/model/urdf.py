@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from coopmanip.model.chain_kernels import IK_DONE, IK_FIRST, newton_advance
 from coopmanip.model.interface import (
     IK_MAX_ITERATIONS,
     IK_MAX_STEP,
@@ -43,7 +44,6 @@ from coopmanip.model.interface import (
     singular_pose,
     unreached_pose,
 )
-from coopmanip.model.chain_kernels import IK_DONE, IK_FIRST, newton_advance
 from coopmanip.model.objects import rotation_rpy, transform
 
 __all__ = ["UrdfArm", "UrdfError", "ArmKinematicsError", "TipSolver", "scale_inertials", "arm_record", "read_urdf"]
@@ -304,6 +304,26 @@ class UrdfArm:
             return acceleration(model, data, frame, world).vector
 
         return dynamics
+
+    def terms_function(self, gravity):
+        """:meth:`compute_terms` at ``gravity`` as a function of ``(q, q̇)``, Pinocchio's arguments bound."""
+        pin = _pinocchio()
+        ws = self._ws
+        all_terms, acceleration = pin.computeAllTerms, pin.getFrameClassicalAcceleration
+        coriolis = pin.computeCoriolisMatrix
+        variation, jacobian_variation = pin.computeJointJacobiansTimeVariation, pin.getFrameJacobianTimeVariation
+        model, data, frame, world = ws.model, ws.data, ws.frame, pin.LOCAL_WORLD_ALIGNED
+
+        def terms(q, dq):
+            if ws.gravity_key is not gravity:
+                self._set_gravity(gravity)
+            all_terms(model, data, q, dq)
+            tip_acc = acceleration(model, data, frame, world).vector
+            C = coriolis(model, data, q, dq)
+            variation(model, data, q, dq)
+            return tip_acc, C, jacobian_variation(model, data, frame, world)
+
+        return terms
 
     def compute_terms(self, q, dq, gravity) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`terms` without the tip Jacobian: returns ``(J̇ q̇, C, J̇)`` and leaves ``M`` and ``g`` in
