@@ -305,3 +305,24 @@ def test_closed_loop_is_the_numpy_closed_loop():
     for name in ("x_o", "dx_o", "q", "dq", "tau", "h", "h_oS", "lam"):
         want = getattr(slow, name)
         np.testing.assert_allclose(getattr(fast, name), want, atol=1e-11 * (1 + np.abs(want).max()), err_msg=name)
+
+
+def test_plant_controller_and_state_pickle_and_rebuild_their_workspaces(two):
+    """A campaign sends plants and controllers to other processes: pickled without their workspaces (whose
+    views point into this process's Pinocchio data), rebuilt on unpickling, they step identically."""
+    import pickle
+
+    from coopmanip.controllers.cooperative import CooperativeController, Measurement, SqueezeLaw
+    from coopmanip.controllers.laws import ComputedTorqueLaw
+
+    plant = Plant(two)
+    state = plant.step(plant.initial_state(X0), np.ones(12), 1e-3)
+    plant2, state2 = pickle.loads(pickle.dumps(plant)), pickle.loads(pickle.dumps(state))
+    assert state2.evaluation is None
+    np.testing.assert_array_equal(plant2.step(state2, np.ones(12), 1e-3).q, plant.step(state, np.ones(12), 1e-3).q)
+    ctl = CooperativeController(two, box_task(), ComputedTorqueLaw(np.full(6, 100.0), np.full(6, 20.0)),
+                                SqueezeLaw(0.9, 0.5), dt=1e-3)
+    ctl2 = pickle.loads(pickle.dumps(ctl))
+    meas = Measurement(0.1, state.q, state.dq, np.ones((2, 6)))
+    np.testing.assert_array_equal(ctl2.step(meas, ctl2.initial_integral()).tau,
+                                  ctl.step(meas, ctl.initial_integral()).tau)

@@ -95,6 +95,14 @@ class PlantState:
     dq: np.ndarray
     evaluation: object = field(default=None, repr=False, compare=False)
 
+    def __getstate__(self) -> dict:
+        """Pickled without the plant's evaluation (derived data of one process)."""
+        return {k: (None if k == "evaluation" else v) for k, v in self.__dict__.items()}
+
+    def __setstate__(self, state: dict) -> None:
+        for k, v in state.items():
+            object.__setattr__(self, k, v)
+
 
 @dataclass(frozen=True)
 class Accelerations:
@@ -158,6 +166,15 @@ class Plant:
     def __post_init__(self) -> None:
         # spatial systems of URDF arms: the same equations through Pinocchio and compiled algebra
         object.__setattr__(self, "_chain", SpatialChain(self.system) if has_spatial_chain(self.system) else None)
+
+    def __getstate__(self) -> dict:
+        """Pickled without the chain's workspace (rebuilt on unpickling)."""
+        return {k: v for k, v in self.__dict__.items() if k != "_chain"}
+
+    def __setstate__(self, state: dict) -> None:
+        for k, v in state.items():
+            object.__setattr__(self, k, v)
+        self.__post_init__()
 
     def initial_state(self, x_o, dx_o=None, t: float = 0.0) -> PlantState:
         dx_o = np.zeros(self.system.n) if dx_o is None else np.asarray(dx_o, dtype=float)

@@ -114,11 +114,28 @@ class CooperativeController:
                 v = np.broadcast_to(np.asarray(getattr(self.squeeze, name), float), (k,)).copy()
                 object.__setattr__(self.squeeze, name, v)
         object.__setattr__(self, "_controlled", controlled)
-        if self._chain is not None:  # the constants of the compiled step
-            unc = () if self.squeeze is None or self.squeeze.partition is None else self.squeeze.partition.uncontrolled
-            object.__setattr__(self, "_arrays", (
-                np.array(sys_.passive, dtype=np.bool_), squeeze_pseudo_inverse(sys_),
-                np.array(controlled, dtype=np.int64), np.array(unc, dtype=np.int64)))
+        if self._chain is not None:
+            self._set_arrays()
+
+    def _set_arrays(self) -> None:
+        """The constants of the compiled step: passive mask, ``(Â Âᵀ)⁻¹ Â``, controlled and uncontrolled indices."""
+        sq = self.squeeze
+        unc = () if sq is None or sq.partition is None else sq.partition.uncontrolled
+        object.__setattr__(self, "_arrays", (
+            np.array(self.system.passive, dtype=np.bool_), squeeze_pseudo_inverse(self.system),
+            np.array(self._controlled, dtype=np.int64), np.array(unc, dtype=np.int64)))
+
+    def __getstate__(self) -> dict:
+        """Pickled without the chain's workspace (rebuilt on unpickling)."""
+        return {k: v for k, v in self.__dict__.items() if k not in ("_chain", "_arrays")}
+
+    def __setstate__(self, state: dict) -> None:
+        for k, v in state.items():
+            object.__setattr__(self, k, v)
+        chain = SpatialChain(self.system) if has_spatial_chain(self.system) else None
+        object.__setattr__(self, "_chain", chain)
+        if chain is not None:
+            self._set_arrays()
 
     def initial_integral(self) -> np.ndarray:
         return np.zeros(len(self._controlled))

@@ -167,6 +167,15 @@ class UrdfArm:
             raise UrdfError(f"ik_min_sigma: must be ≥ 0, got {self.ik_min_sigma}")
         set_("_ws", _build_workspace(self))
 
+    def __getstate__(self) -> dict:
+        """Pickled without the workspace (its views point into this process's Pinocchio data)."""
+        return {k: v for k, v in self.__dict__.items() if k != "_ws"}
+
+    def __setstate__(self, state: dict) -> None:
+        for k, v in state.items():
+            object.__setattr__(self, k, v)
+        object.__setattr__(self, "_ws", _build_workspace(self))
+
     @classmethod
     def from_file(cls, path, tip_frame: str, joints, **options) -> "UrdfArm":
         """The arm of the URDF file at ``path`` (its text is kept in ``urdf``)."""
