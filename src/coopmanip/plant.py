@@ -262,20 +262,25 @@ class Plant:
             rk[2] = a1.ddx_o
             x, B, c = rk[0].copy(), a1.B, a1.c
             tau_mid = tau + self.tau_d(t + h / 2)
-            q2, dq2, J2 = self._stage_joints(2, t + h / 2, h, rk, x, q, B, c, h * h / 8)
-            x2 = rk[6].copy()
-            B2, _ = chain.stage_accelerations(2, rk, q2, dq2, J2, tau_mid)
-            q3, dq3, J3 = self._stage_joints(3, t + h / 2, h, rk, x2, q2, B2, c, 0.0)
-            x3 = rk[6].copy()
-            B3, c3 = chain.stage_accelerations(3, rk, q3, dq3, J3, tau_mid)
-            q4, dq4, J4 = self._stage_joints(4, t + h, h, rk, x3, q3, B3, c3, h * h / 8)
-            x4 = rk[6].copy()
-            B4, _ = chain.stage_accelerations(4, rk, q4, dq4, J4, tau + self.tau_d(t + h))
+            t_k = t + h / 2  # the stage's time, for a refusal's message
+            try:
+                stages = chain.stage(2, h, rk, x, q, B, c, h * h / 8, tau_mid)
+                if stages is not None:
+                    q2, B2, _ = stages
+                    stages = chain.stage(3, h, rk, rk[8], q2, B2, c, 0.0, tau_mid)
+                if stages is not None:
+                    q3, B3, c3 = stages
+                    t_k = t + h
+                    stages = chain.stage(4, h, rk, rk[9], q3, B3, c3, h * h / 8, tau + self.tau_d(t + h))
+                if stages is not None:
+                    q4, B4, _ = stages
+                    stages = chain.stage_joints(5, h, rk, rk[10], q4, B4, c, 0.0)
+            except KinematicsError as err:
+                raise SimulationError(f"t = {t_k:.4f} s: {err}") from None
             t = t + h
-            joints = self._stage_joints(5, t, h, rk, x4, q4, B4, c, 0.0)
-            if joints is None:
-                raise SimulationError(f"t = {t:.4f} s: the state is not finite; the run diverged")
-            q, dq, J = joints
+            if stages is None:
+                raise SimulationError(f"t = {t_k:.4f} s: the state is not finite; the run diverged")
+            q, dq, J = stages
             rk[0], rk[1] = rk[6], rk[7]
         x, v = rk[0].copy(), rk[1].copy()
         if np.abs(dq).max() > self.max_speed or np.abs(v).max() > self.max_speed:
@@ -283,15 +288,6 @@ class Plant:
                 f"t = {t:.4f} s: joint speed {np.abs(dq).max():.3g} exceeds {self.max_speed:g}; the run diverged"
             )
         return PlantState(t, x, v, q, dq, _Held(chain, J))
-
-    def _stage_joints(self, stage, t, h, rk, x_b, q_b, B_b, c_b, s_b):
-        try:
-            joints = self._chain.stage_joints(stage, h, rk, x_b, q_b, B_b, c_b, s_b)
-        except KinematicsError as err:
-            raise SimulationError(f"t = {t:.4f} s: {err}") from None
-        if joints is None and stage < 5:  # a non-finite stage state: the inverse kinematics refuses it
-            raise SimulationError(f"t = {t:.4f} s: the state is not finite; the run diverged")
-        return joints
 
     def step(self, state: PlantState, tau, dt: float) -> PlantState:
         """Advance by ``dt`` with the torque ``tau`` held (zero-order hold), RK4."""

@@ -174,7 +174,7 @@ class SpatialChain:
 
     def rk4_start(self, x_o, dx_o) -> np.ndarray:
         """The stage array of one RK4 step from ``(x_o, ẋ_o)`` (:func:`~coopmanip.model.chain_kernels.rk4_stage`)."""
-        rk = np.empty((8, 6))
+        rk = np.empty((11, 6))
         rk[0], rk[1] = x_o, dx_o
         return rk
 
@@ -197,10 +197,15 @@ class SpatialChain:
             raise np.linalg.LinAlgError("Singular matrix")
         return q_k, dq_k, J_tip
 
-    def stage_accelerations(self, k: int, rk, q_k, dq_k, J_tip, tau):
-        """``ẍ_o`` of stage ``k`` (its state in ``rk``, its joints from :meth:`stage_joints`) into ``rk[k + 1]``;
-        returns the stage's ``(B, c)`` (``q̇ = B ẋ_o``, ``q̈ = B ẍ_o + c``; work arrays, valid until the next
-        call)."""
+    def stage(self, k: int, h: float, rk, x_b, q_b, B_b, c_b, s_b: float, tau):
+        """RK4 stage ``k`` (2, 3, 4) whole: its state into ``rk`` and its joints (:meth:`stage_joints`), its
+        ``ẍ_o`` under the applied torque ``tau`` into ``rk[k + 1]``. Returns ``(q_k, B, c)``, ``B`` and ``c``
+        (``q̇ = B ẋ_o``, ``q̈ = B ẍ_o + c`` at the stage) work arrays valid until the next call; ``None`` if
+        the state is not finite."""
+        joints = self.stage_joints(k, h, rk, x_b, q_b, B_b, c_b, s_b)
+        if joints is None:
+            return None
+        q_k, dq_k, J_tip = joints
         tip_acc = self._tip_acc
         for i, dynamics in enumerate(self._dynamics):
             tip_acc[i] = dynamics(q_k[6 * i: 6 * i + 6], dq_k[6 * i: 6 * i + 6])
@@ -209,7 +214,7 @@ class SpatialChain:
                                          self._viscous, self._coulomb, self._coulomb_velocity, self._mass,
                                          self._inertia, self._r, self._gravity, rk[k + 1], *s):
             raise np.linalg.LinAlgError("Singular matrix")
-        return s[3], s[4]
+        return q_k, s[3], s[4]
 
     def object_state(self, q, dq, *, arm: int = 0):
         """``(x_o, ẋ_o)`` from the joints of one arm (:func:`~coopmanip.model.system.object_state`)."""
