@@ -773,7 +773,8 @@ def rk4_stage(k, h, rk, x_b, q_b, B_b, c_b, s_b, r_body, R_grasp, cand, R_t, p_t
     """The object state of RK4 stage ``k`` (2, 3, 4; 5: the step's end) and the inverse kinematics' start.
 
     ``rk`` rows: ``x, v`` at the step's start, ``a1 … a4`` (the stages' ``ẍ_o``), then the stage's
-    ``x_k, v_k`` (written here; ``x_2, x_3, x_4`` also kept in rows 8, 9, 10): ``x2 = x + h/2 v, v2 = v + h/2 a1``; ``x3 = x + h/2 v2,
+    ``x_k, v_k`` (written here; ``x_2, x_3, x_4`` also kept in rows 8, 9, 10):
+    ``x2 = x + h/2 v, v2 = v + h/2 a1``; ``x3 = x + h/2 v2,
     v3 = v + h/2 a2``; ``x4 = x + h v3, v4 = v + h a3``; the end ``x + h/6 (v + 2 v2 + 2 v3 + v4)``,
     ``v + h/6 (a1 + 2 a2 + 2 a3 + a4)`` (the expressions of :meth:`coopmanip.plant.Plant.step`,
     in the same order). The seed ``cand`` of the inverse kinematics is the prediction
