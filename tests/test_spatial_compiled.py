@@ -208,30 +208,36 @@ def test_substeps_and_an_evaluation_kept_by_another_plant(two):
     np.testing.assert_array_equal(heavy.step(state, tau, 1e-3).x_o, heavy.step(fresh, tau, 1e-3).x_o)
 
 
-def test_chain_terms_and_object_state_are_the_numpy_ones(system):
-    """Every field of ChainTerms (the controller's chain evaluation), from a nearby seed and from q_home, and
-    D = J_oq⁻¹ J_tip (eq. 13, formed with the closed-form G_i⁻¹); the object state from each arm's encoders;
-    the wrenches moved to the COM."""
+def test_reduced_chain_object_state_and_wrenches_are_the_numpy_ones(system):
+    """The controller's chain (from a nearby seed and from q_home): the joints, the reduced model M̄, C̄, ḡ
+    (eq. 7), B and Ḃẋ, the object's M_o and C_o ẋ + g_o, W and the blocks of D = J_oq⁻¹ J_tip (eq. 13,
+    formed with the closed-form G_i⁻¹); the object state from each arm's encoders; the wrenches moved to
+    the COM."""
     from coopmanip.forces import object_wrenches, squeeze_matrix
-    from coopmanip.model.system import chain_terms, object_state
+    from coopmanip.model.system import chain_terms, object_state, reduced_dynamics
 
     chain = SpatialChain(system)
     rng = np.random.default_rng(4)
+    m = system.m
+    blocks = lambda A: np.array([A[6 * i: 6 * i + 6, 6 * i: 6 * i + 6] for i in range(m)])  # noqa: E731
     for seed in range(2):
         x, dx, q, dq = random_state(system, seed)
         for near in (q + 1e-5, None):
             ref = chain_terms(system, x, dx, q=near)
-            got = chain.chain_terms(x, dx, near)
-            for name in ("q", "dq", "J_o", "J_oq", "J", "B", "Bdot", "M", "C", "g", "W", "Phi_dot_theta_dot"):
-                want = getattr(ref, name)
-                np.testing.assert_allclose(getattr(got, name), want, atol=1e-12 * (1 + np.abs(want).max()),
-                                           err_msg=name)
-            assert ref.D is None  # the numpy evaluation leaves D to squeeze_matrix; the compiled one forms it
-            np.testing.assert_allclose(got.D, squeeze_matrix(ref), atol=1e-13)
-        for arm in range(system.m):
-            for got, want in zip(chain.object_state(q, dq, arm=arm), object_state(system, q, dq, arm=arm)):
-                np.testing.assert_allclose(got, want, atol=1e-13)
-        h = rng.normal(size=(system.m, 6))
+            dyn = reduced_dynamics(ref)
+            got = chain.reduced(x, dx, near)
+            pairs = {"q": (got.q, ref.q), "dq": (got.dq, ref.dq), "M̄": (got.dyn.M, dyn.M), "C̄": (got.dyn.C, dyn.C),
+                     "ḡ": (got.dyn.g, dyn.g), "B": (got.B.reshape(-1, 6), ref.B[6:]),
+                     "Ḃẋ": (got.Bdot_dx.ravel(), (ref.Bdot @ dx)[6:]), "M_o": (got.M_o, ref.M[:6, :6]),
+                     "C_o ẋ + g_o": (got.bias_o, ref.C[:6, :6] @ dx + ref.g[:6]), "W": (got.W, ref.W),
+                     "M_i": (got.M, blocks(ref.M[6:, 6:])), "C_i": (got.C, blocks(ref.C[6:, 6:])),
+                     "g_i": (got.g.ravel(), ref.g[6:]), "D": (got.D, blocks(squeeze_matrix(ref)))}
+            for name, (a, b) in pairs.items():
+                np.testing.assert_allclose(a, b, atol=1e-12 * (1 + np.abs(b).max()), err_msg=name)
+        for arm in range(m):
+            for got_s, want in zip(chain.object_state(q, dq, arm=arm), object_state(system, q, dq, arm=arm)):
+                np.testing.assert_allclose(got_s, want, atol=1e-13)
+        h = rng.normal(size=(m, 6))
         np.testing.assert_allclose(chain.object_wrenches(x, h), object_wrenches(ref, h), atol=1e-14)
 
 

@@ -122,10 +122,9 @@ def squeeze_coordinates(system: CooperativeSystem, h_oS) -> np.ndarray:
 def squeeze_matrix(terms: ChainTerms) -> np.ndarray:
     """``D(x_o) = J_oq⁻¹ J_tip`` (eq. 13, with the sign fixed as in the module docstring).
 
-    ``terms.D`` when the evaluation formed it; otherwise solved here and kept with ``terms``
-    (derived data: eqs. (6), (11) and (13)–(16) at one state share it).
+    Kept with ``terms`` once formed (derived data: eqs. (6), (11) and (13)–(16) at one state share it).
     """
-    D = terms.D if terms.D is not None else terms.__dict__.get("_squeeze_matrix")
+    D = terms.__dict__.get("_squeeze_matrix")
     if D is None:
         # J_oq and J are block diagonal (one n × n block per arm): one batched solve of the blocks
         # (partial pivoting never leaves a block, so this is the LU of the whole matrix)

@@ -47,7 +47,6 @@ __all__ = [
     "grasp_velocities",
     "joint_velocities",
     "constrained_accelerations",
-    "chain_matrices",
     "reduced_chain",
     "rk4_stage",
     "object_from_tip",
@@ -570,141 +569,56 @@ def constrained_accelerations(x_o, dx_o, dq, J_tip, M, bias, tip_acc, tau, visco
     return True
 
 
-# ---------------------------------------------------------------- the chain terms of the controller (eqs. 1, 4)
-
-
 @njit(**_OPTS)
-def chain_matrices(x_o, dx_o, dq, r_body, mass, inertia, gravity, J_tip, Jdot_tip, tip_acc, M_arm, C_arm, g_arm,
-                   J_o, J_oq, J, B, Bdot, M, C, g, W, Phi_dot_theta_dot, D) -> bool:
-    """The fields of :class:`~coopmanip.model.system.ChainTerms` from each arm's terms (Pinocchio).
+def rk4_stage(k, h, rk, x_b, q_b, B_b, c_b, s_b, r_body, R_grasp, cand, R_t, p_t) -> bool:
+    """The object state of RK4 stage ``k`` (2, 3, 4; 5: the step's end) and the inverse kinematics' start.
 
-    The same quantities as :func:`coopmanip.model.system.chain_terms` (its docstring and
-    :mod:`coopmanip.model.objects`): ``J_oi = G_i W``, ``J_oq = blockdiag(G_i)``,
-    ``J = −blockdiag(J_tip,i)``, ``B = [I; J_tip,i⁻¹ J_oi]``, ``Ḃ = [0; J_tip,i⁻¹ (J̇_oi − J̇_tip,i B_i)]``,
-    ``M = blockdiag(M_o, M_i)``, ``C = blockdiag(C_o, C_i)``, ``g = [g_o; g_i]``, ``W``,
-    ``Φ̇θ̇ = J̇_oi ẋ_o − J̇_tip,i q̇_i``, and ``D = J_oq⁻¹ J_tip`` (eq. 13, :func:`coopmanip.forces.squeeze_matrix`)
-    with ``G_i⁻¹ = [[I, [r_i]×], [0, I]]``; the outputs must be zero on entry (only the blocks are
-    written). False if a tip Jacobian is singular.
+    ``rk`` rows: ``x, v`` at the step's start, ``a1 … a4`` (the stages' ``ẍ_o``), then the stage's
+    ``x_k, v_k`` (written here; ``x_2, x_3, x_4`` also kept in rows 8, 9, 10):
+    ``x2 = x + h/2 v, v2 = v + h/2 a1``; ``x3 = x + h/2 v2,
+    v3 = v + h/2 a2``; ``x4 = x + h v3, v4 = v + h a3``; the end ``x + h/6 (v + 2 v2 + 2 v3 + v4)``,
+    ``v + h/6 (a1 + 2 a2 + 2 a3 + a4)`` (the expressions of :meth:`coopmanip.plant.Plant.step`,
+    in the same order). The seed ``cand`` of the inverse kinematics is the prediction
+    ``q_b + B_b (x_k − x_b) + s_b c_b`` from a base point ``x_b`` whose joints ``q_b`` and
+    ``B_b`` (``q̇ = B ẋ_o``), ``c_b`` (``q̈ = B ẍ_o + c``) are known; ``R_t``, ``p_t`` are the grasp
+    targets at ``x_k``. Returns whether ``x_k`` and ``v_k`` are finite.
     """
+    x, v, a1, a2, a3, a4, xk, vk = rk[0], rk[1], rk[2], rk[3], rk[4], rk[5], rk[6], rk[7]
+    finite = True
+    for j in range(6):
+        if k == 2:
+            xk[j] = x[j] + h / 2 * v[j]
+            vk[j] = v[j] + h / 2 * a1[j]
+        elif k == 3:
+            v2 = v[j] + h / 2 * a1[j]
+            xk[j] = x[j] + h / 2 * v2
+            vk[j] = v[j] + h / 2 * a2[j]
+        elif k == 4:
+            v3 = v[j] + h / 2 * a2[j]
+            xk[j] = x[j] + h * v3
+            vk[j] = v[j] + h * a3[j]
+        else:
+            v2 = v[j] + h / 2 * a1[j]
+            v3 = v[j] + h / 2 * a2[j]
+            v4 = v[j] + h * a3[j]
+            xk[j] = x[j] + h / 6 * (v[j] + 2 * v2 + 2 * v3 + v4)
+            vk[j] = v[j] + h / 6 * (a1[j] + 2 * a2[j] + 2 * a3[j] + a4[j])
+        finite = finite and np.isfinite(xk[j]) and np.isfinite(vk[j])
+        if k <= 4:
+            rk[6 + k, j] = xk[j]
     m = r_body.shape[0]
-    R, E, Ed, w = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty(3)
-    _object_frame(x_o, dx_o, R, E, Ed, w)
-    for a in range(3):
-        W[a, a] = 1.0
-        for b in range(3):
-            W[3 + a, 3 + b] = E[a, b]
-    # the object's M_o = blockdiag(m I, E_bᵀ I E_b), C_o = blockdiag(0, E_bᵀ I Ė_b − E_bᵀ [I ω_b]× E_b), g_o
-    cr, sr, cp, sp = np.cos(x_o[3]), np.sin(x_o[3]), np.cos(x_o[4]), np.sin(x_o[4])
-    dr, dp = dx_o[3], dx_o[4]
-    Eb, Ebd = np.empty((3, 3)), np.empty((3, 3))
-    Eb[0, 0], Eb[0, 1], Eb[0, 2] = 1.0, 0.0, -sp
-    Eb[1, 0], Eb[1, 1], Eb[1, 2] = 0.0, cr, sr * cp
-    Eb[2, 0], Eb[2, 1], Eb[2, 2] = 0.0, -sr, cr * cp
-    Ebd[0, 0], Ebd[0, 1], Ebd[0, 2] = 0.0, 0.0, -cp * dp
-    Ebd[1, 0], Ebd[1, 1], Ebd[1, 2] = 0.0, -sr * dr, cr * cp * dr - sr * sp * dp
-    Ebd[2, 0], Ebd[2, 1], Ebd[2, 2] = 0.0, -cr * dr, -sr * cp * dr - cr * sp * dp
-    Iw = np.empty(3)
-    for a in range(3):
-        s = 0.0
-        for k in range(3):
-            s += inertia[a, k] * (Eb[k, 0] * dx_o[3] + Eb[k, 1] * dx_o[4] + Eb[k, 2] * dx_o[5])
-        Iw[a] = s
-    IEb, IEbd, SEb = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
-    for a in range(3):
-        for b in range(3):
-            IEb[a, b] = inertia[a, 0] * Eb[0, b] + inertia[a, 1] * Eb[1, b] + inertia[a, 2] * Eb[2, b]
-            IEbd[a, b] = inertia[a, 0] * Ebd[0, b] + inertia[a, 1] * Ebd[1, b] + inertia[a, 2] * Ebd[2, b]
-        # [I ω_b]× E_b, row a
-    for b in range(3):
-        SEb[0, b] = -Iw[2] * Eb[1, b] + Iw[1] * Eb[2, b]
-        SEb[1, b] = Iw[2] * Eb[0, b] - Iw[0] * Eb[2, b]
-        SEb[2, b] = -Iw[1] * Eb[0, b] + Iw[0] * Eb[1, b]
-    for a in range(3):
-        M[a, a] = mass
-        g[a] = -mass * gravity[a]
-        for b in range(3):
-            M[3 + a, 3 + b] = Eb[0, a] * IEb[0, b] + Eb[1, a] * IEb[1, b] + Eb[2, a] * IEb[2, b]
-            C[3 + a, 3 + b] = (Eb[0, a] * (IEbd[0, b] - SEb[0, b]) + Eb[1, a] * (IEbd[1, b] - SEb[1, b])
-                               + Eb[2, a] * (IEbd[2, b] - SEb[2, b]))
-    for a in range(6):
-        B[a, a] = 1.0
-    alpha = np.empty(3)  # Ė φ̇
-    for a in range(3):
-        alpha[a] = Ed[a, 0] * dx_o[3] + Ed[a, 1] * dx_o[4] + Ed[a, 2] * dx_o[5]
-    LU, piv = np.empty((6, 6)), np.empty(6, np.int64)
-    r, wr, wwr, ar = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
-    Jo, dJo, col = np.empty((6, 6)), np.empty((6, 6)), np.empty(6)
     for i in range(m):
-        o = 6 * i  # row/column offset of arm i in the stacked constraint rows and joints
-        for a in range(3):
-            r[a] = R[a, 0] * r_body[i, 0] + R[a, 1] * r_body[i, 1] + R[a, 2] * r_body[i, 2]
-        _cross(w, r, wr)
-        # G_i = [[I, −[r]×], [0, I]]; J_oi = G_i W = [[I, −[r]× E], [0, E]];
-        # J̇_oi = [[0, −[ω × r]× E − [r]× Ė], [0, Ė]]
         for a in range(6):
+            s = q_b[6 * i + a]
             for b in range(6):
-                Jo[a, b] = 0.0
-                dJo[a, b] = 0.0
-        for b in range(3):
-            ex, ey, ez = E[0, b], E[1, b], E[2, b]
-            fx, fy, fz = Ed[0, b], Ed[1, b], Ed[2, b]
-            Jo[0, 3 + b] = -(r[1] * ez - r[2] * ey)
-            Jo[1, 3 + b] = -(r[2] * ex - r[0] * ez)
-            Jo[2, 3 + b] = -(r[0] * ey - r[1] * ex)
-            dJo[0, 3 + b] = -(wr[1] * ez - wr[2] * ey) - (r[1] * fz - r[2] * fy)
-            dJo[1, 3 + b] = -(wr[2] * ex - wr[0] * ez) - (r[2] * fx - r[0] * fz)
-            dJo[2, 3 + b] = -(wr[0] * ey - wr[1] * ex) - (r[0] * fy - r[1] * fx)
-        for a in range(3):
-            Jo[a, a] = 1.0
-            for b in range(3):
-                Jo[3 + a, 3 + b] = E[a, b]
-                dJo[3 + a, 3 + b] = Ed[a, b]
-        for a in range(6):
-            for b in range(6):
-                J_o[o + a, b] = Jo[a, b]
-                J[o + a, o + b] = -J_tip[i, a, b]
-                M[6 + o + a, 6 + o + b] = M_arm[i, a, b]
-                C[6 + o + a, 6 + o + b] = C_arm[i, a, b]
-            g[6 + o + a] = g_arm[i, a]
-        for a in range(3):
-            J_oq[o + a, o + a] = 1.0
-            J_oq[o + 3 + a, o + 3 + a] = 1.0
-        J_oq[o + 0, o + 4], J_oq[o + 0, o + 5] = r[2], -r[1]
-        J_oq[o + 1, o + 3], J_oq[o + 1, o + 5] = -r[2], r[0]
-        J_oq[o + 2, o + 3], J_oq[o + 2, o + 4] = r[1], -r[0]
-        # D_i = G_i⁻¹ J_tip,i: the angular rows as they are, the linear rows plus r × (angular rows)
-        for b in range(6):
-            wx, wy, wz = J_tip[i, 3, b], J_tip[i, 4, b], J_tip[i, 5, b]
-            D[o + 0, o + b] = J_tip[i, 0, b] + (r[1] * wz - r[2] * wy)
-            D[o + 1, o + b] = J_tip[i, 1, b] + (r[2] * wx - r[0] * wz)
-            D[o + 2, o + b] = J_tip[i, 2, b] + (r[0] * wy - r[1] * wx)
-            D[o + 3, o + b] = wx
-            D[o + 4, o + b] = wy
-            D[o + 5, o + b] = wz
-        # Φ̇θ̇ = J̇_oi ẋ_o − J̇_tip q̇ = [ω × (ω × r) + (Ė φ̇) × r; Ė φ̇] − J̇q̇
-        _cross(w, wr, wwr)
-        _cross(alpha, r, ar)
-        for a in range(3):
-            Phi_dot_theta_dot[o + a] = wwr[a] + ar[a] - tip_acc[i, a]
-            Phi_dot_theta_dot[o + 3 + a] = alpha[a] - tip_acc[i, 3 + a]
-        if not lu_factor(J_tip[i], LU, piv):
-            return False
-        for b in range(6):
-            for a in range(6):
-                col[a] = Jo[a, b]
-            lu_solve(LU, piv, col, col)
-            for a in range(6):
-                B[6 + o + a, b] = col[a]
-        for b in range(6):  # Ḃ_i = J_tip⁻¹ (J̇_oi − J̇_tip B_i)
-            for a in range(6):
-                s = dJo[a, b]
-                for k in range(6):
-                    s -= Jdot_tip[i, a, k] * B[6 + o + k, b]
-                col[a] = s
-            lu_solve(LU, piv, col, col)
-            for a in range(6):
-                Bdot[6 + o + a, b] = col[a]
-    return True
+                s += B_b[i, a, b] * (xk[b] - x_b[b])
+            cand[i, a] = s + s_b * c_b[i, a]
+    grasp_targets(xk, r_body, R_grasp, R_t, p_t)
+    return finite
+
+
+# ---------------------------------------------------------------- the object from the encoders, wrenches at the COM,
+# ---------------------------------------------------------------- the controller's reduced chain (eqs. 1, 7)
 
 
 @njit(**_OPTS)
@@ -769,63 +683,18 @@ def object_wrenches(x_o, r_body, h, h_o) -> None:
 
 
 @njit(**_OPTS)
-def rk4_stage(k, h, rk, x_b, q_b, B_b, c_b, s_b, r_body, R_grasp, cand, R_t, p_t) -> bool:
-    """The object state of RK4 stage ``k`` (2, 3, 4; 5: the step's end) and the inverse kinematics' start.
-
-    ``rk`` rows: ``x, v`` at the step's start, ``a1 … a4`` (the stages' ``ẍ_o``), then the stage's
-    ``x_k, v_k`` (written here; ``x_2, x_3, x_4`` also kept in rows 8, 9, 10):
-    ``x2 = x + h/2 v, v2 = v + h/2 a1``; ``x3 = x + h/2 v2,
-    v3 = v + h/2 a2``; ``x4 = x + h v3, v4 = v + h a3``; the end ``x + h/6 (v + 2 v2 + 2 v3 + v4)``,
-    ``v + h/6 (a1 + 2 a2 + 2 a3 + a4)`` (the expressions of :meth:`coopmanip.plant.Plant.step`,
-    in the same order). The seed ``cand`` of the inverse kinematics is the prediction
-    ``q_b + B_b (x_k − x_b) + s_b c_b`` from a base point ``x_b`` whose joints ``q_b`` and
-    ``B_b`` (``q̇ = B ẋ_o``), ``c_b`` (``q̈ = B ẍ_o + c``) are known; ``R_t``, ``p_t`` are the grasp
-    targets at ``x_k``. Returns whether ``x_k`` and ``v_k`` are finite.
-    """
-    x, v, a1, a2, a3, a4, xk, vk = rk[0], rk[1], rk[2], rk[3], rk[4], rk[5], rk[6], rk[7]
-    finite = True
-    for j in range(6):
-        if k == 2:
-            xk[j] = x[j] + h / 2 * v[j]
-            vk[j] = v[j] + h / 2 * a1[j]
-        elif k == 3:
-            v2 = v[j] + h / 2 * a1[j]
-            xk[j] = x[j] + h / 2 * v2
-            vk[j] = v[j] + h / 2 * a2[j]
-        elif k == 4:
-            v3 = v[j] + h / 2 * a2[j]
-            xk[j] = x[j] + h * v3
-            vk[j] = v[j] + h * a3[j]
-        else:
-            v2 = v[j] + h / 2 * a1[j]
-            v3 = v[j] + h / 2 * a2[j]
-            v4 = v[j] + h * a3[j]
-            xk[j] = x[j] + h / 6 * (v[j] + 2 * v2 + 2 * v3 + v4)
-            vk[j] = v[j] + h / 6 * (a1[j] + 2 * a2[j] + 2 * a3[j] + a4[j])
-        finite = finite and np.isfinite(xk[j]) and np.isfinite(vk[j])
-        if k <= 4:
-            rk[6 + k, j] = xk[j]
-    m = r_body.shape[0]
-    for i in range(m):
-        for a in range(6):
-            s = q_b[6 * i + a]
-            for b in range(6):
-                s += B_b[i, a, b] * (xk[b] - x_b[b])
-            cand[i, a] = s + s_b * c_b[i, a]
-    grasp_targets(xk, r_body, R_grasp, R_t, p_t)
-    return finite
-
-
-@njit(**_OPTS)
 def reduced_chain(x_o, dx_o, r_body, mass, inertia, gravity, J_tip, Jdot_tip, tip_acc, M_arm, C_arm, g_arm,
                   B, Bdot_dx, Mbar, Cbar, gbar, M_o, bias_o, W, D) -> bool:
     """The reduced model (eq. 7) and what the controller's torques need, without the full matrices.
 
-    With ``B_i = J_tip,i⁻¹ J_oi`` and ``Ḃ_i = J_tip,i⁻¹ (J̇_oi − J̇_tip,i B_i)`` (:func:`chain_matrices`):
+    With ``J_oi = G_i W = [[I, −[r_i]× E], [0, E]]``, ``J̇_oi = [[0, −[ω × r_i]× E − [r_i]× Ė], [0, Ė]]``
+    (:meth:`coopmanip.model.objects.SpatialObject.grasp_jacobians`), ``B_i = J_tip,i⁻¹ J_oi`` and
+    ``Ḃ_i = J_tip,i⁻¹ (J̇_oi − J̇_tip,i B_i)`` (:func:`coopmanip.model.system.chain_terms`):
     ``M̄ = M_o + Σ B_iᵀ M_i B_i``, ``C̄ = C_o + Σ B_iᵀ (M_i Ḃ_i + C_i B_i)``, ``ḡ = g_o + Σ B_iᵀ g_i``
     (:func:`coopmanip.model.system.reduced_dynamics`: ``BᵀMB``, ``BᵀMḂ + BᵀCB``, ``Bᵀg`` of the
     block-diagonal M, C); ``B[i]``, ``Bdot_dx[i] = Ḃ_i ẋ_o``, the object's ``M_o`` and
-    ``bias_o = C_o ẋ_o + g_o``, ``W`` and ``D[i] = G_i⁻¹ J_tip,i``. ``W``, ``D`` zero on entry.
+    ``bias_o = C_o ẋ_o + g_o``, ``W`` and ``D[i] = G_i⁻¹ J_tip,i`` (the blocks of ``D = J_oq⁻¹ J_tip``,
+    eq. 13, :func:`coopmanip.forces.squeeze_matrix`; ``G_i⁻¹ = [[I, [r_i]×], [0, I]]``). ``W`` zero on entry.
     False if a tip Jacobian is singular.
     """
     m = r_body.shape[0]

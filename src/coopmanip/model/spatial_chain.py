@@ -27,7 +27,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from coopmanip.model.chain_kernels import (
-    chain_matrices,
     constrained_accelerations,
     gather_dynamics,
     grasp_targets,
@@ -39,7 +38,7 @@ from coopmanip.model.chain_kernels import (
 )
 from coopmanip.model.interface import KinematicsError
 from coopmanip.model.objects import PITCH_MARGIN, SpatialObject, check_pitch_margin
-from coopmanip.model.system import ChainTerms, ReducedDynamics
+from coopmanip.model.system import ReducedDynamics
 from coopmanip.model.urdf import ArmKinematicsError, TipSolver, UrdfArm
 
 __all__ = ["SpatialChain", "ChainEvaluation", "ChainAccelerations", "ReducedChain", "has_spatial_chain"]
@@ -228,34 +227,12 @@ class SpatialChain:
             raise np.linalg.LinAlgError("Singular matrix")
         return x_o, dx_o
 
-    def chain_terms(self, x_o, dx_o, q_near=None) -> ChainTerms:
-        """:func:`~coopmanip.model.system.chain_terms` with the joints by inverse kinematics from ``q_near``
-        (from each arm's ``q_home`` when ``None``): the same named result, every field."""
-        x_o, dx_o = np.asarray(x_o, dtype=float), np.asarray(dx_o, dtype=float)
-        seed = self._home if q_near is None else q_near
-        q, dq, J_tip = self.joints(x_o, dx_o, seed)
-        m, n_q = self.m, self.n_q
-        Jdot, tip_acc, C_arm = np.empty((m, 6, 6)), np.empty((m, 6)), np.empty((m, 6, 6))
-        gravity = self.gravity
-        for i, arm in enumerate(self.arms):
-            tip_acc[i], C_arm[i], Jdot[i] = arm.compute_terms(q[6 * i: 6 * i + 6], dq[6 * i: 6 * i + 6], gravity)
-        M_arm, g_arm = np.empty((m, 6, 6)), np.empty((m, 6))
-        gather_dynamics(self._M_views, self._g_views, M_arm, g_arm)
-        J_o, J_oq, J = np.zeros((6 * m, 6)), np.zeros((6 * m, 6 * m)), np.zeros((6 * m, n_q))
-        B, Bdot = np.zeros((6 + n_q, 6)), np.zeros((6 + n_q, 6))
-        M, C, g = np.zeros((6 + n_q, 6 + n_q)), np.zeros((6 + n_q, 6 + n_q)), np.zeros(6 + n_q)
-        W, Phi_dot_theta_dot, D = np.zeros((6, 6)), np.empty(6 * m), np.zeros((6 * m, n_q))
-        if not chain_matrices(x_o, dx_o, dq, self._r, self._mass, self._inertia, self._gravity, J_tip, Jdot, tip_acc,
-                              M_arm, C_arm, g_arm, J_o, J_oq, J, B, Bdot, M, C, g, W, Phi_dot_theta_dot, D):
-            raise np.linalg.LinAlgError("Singular matrix")
-        return ChainTerms(x_o, dx_o, q, dq, J_o, J_oq, J, B, Bdot, M, C, g, W, Phi_dot_theta_dot, D)
-
-    def reduced(self, x_o, dx_o, q_near) -> ReducedChain:
+    def reduced(self, x_o, dx_o, q_near=None) -> ReducedChain:
         """The chain at ``(x_o, ẋ_o)`` as the controller uses it (:class:`ReducedChain`): the joints by inverse
-        kinematics from ``q_near``, each arm's terms (Pinocchio), the reduced model (eq. 7)
-        (:func:`~coopmanip.model.chain_kernels.reduced_chain`)."""
+        kinematics from ``q_near`` (each arm's ``q_home`` when ``None``), each arm's terms (Pinocchio), the
+        reduced model (eq. 7) (:func:`~coopmanip.model.chain_kernels.reduced_chain`)."""
         x_o, dx_o = np.asarray(x_o, dtype=float), np.asarray(dx_o, dtype=float)
-        q, dq, J_tip = self.joints(x_o, dx_o, q_near)
+        q, dq, J_tip = self.joints(x_o, dx_o, self._home if q_near is None else q_near)
         m = self.m
         Jdot, tip_acc, C_arm = np.empty((m, 6, 6)), np.empty((m, 6)), np.empty((m, 6, 6))
         for i, terms in enumerate(self._terms):

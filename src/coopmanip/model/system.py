@@ -284,7 +284,6 @@ class ChainTerms:
     g: np.ndarray
     W: np.ndarray | None = None  # (n, n) object rates → object twist (identity in the plane), SPEC §5
     Phi_dot_theta_dot: np.ndarray | None = None  # (nm,) Φ̇θ̇ = J̇_o ẋ_o − J̇_tip q̇ (constraint bias)
-    D: np.ndarray | None = None  # (nm, n_q) J_oq⁻¹ J_tip (eq. 13) when the evaluation formed it, else None
 
 
 def _block_diag(blocks, rows: int, cols: int) -> np.ndarray:

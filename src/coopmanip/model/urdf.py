@@ -273,7 +273,8 @@ class UrdfArm:
         return self._ws.R, self._ws.p
 
     def dynamics_views(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(M, C q̇ + g, g)``: views of Pinocchio's data, written by :meth:`compute_dynamics`."""
+        """``(M, C q̇ + g, g)``: views of Pinocchio's data, written by ``computeAllTerms``
+        (:meth:`dynamics_function`, :meth:`terms_function`)."""
         return self._ws.M, self._ws.nle, self._ws.g
 
     def tip_kinematics(self, q) -> np.ndarray:
@@ -281,15 +282,6 @@ class UrdfArm:
         pin = _pinocchio()
         ws = self._ws
         return pin.computeFrameJacobian(ws.model, ws.data, q, ws.frame, pin.LOCAL_WORLD_ALIGNED)
-
-    def compute_dynamics(self, q, dq, gravity) -> np.ndarray:
-        """One ``computeAllTerms`` at ``(q, q̇)``: returns ``J̇ q̇`` and leaves ``M`` and ``C q̇ + g`` in
-        :meth:`dynamics_views` (the values of :meth:`terms`' ``Jdot_qdot``, ``M``, ``C @ dq + g``)."""
-        pin = _pinocchio()
-        ws = self._ws
-        self._set_gravity(gravity)
-        pin.computeAllTerms(ws.model, ws.data, q, dq)
-        return pin.getFrameClassicalAcceleration(ws.model, ws.data, ws.frame, pin.LOCAL_WORLD_ALIGNED).vector
 
     def kinematics_function(self):
         """:meth:`tip_kinematics` as a function of ``q`` with Pinocchio's arguments bound (for loops)."""
@@ -300,7 +292,9 @@ class UrdfArm:
         return lambda q: jacobian(model, data, q, frame, world)
 
     def dynamics_function(self, gravity):
-        """:meth:`compute_dynamics` at ``gravity`` as a function of ``(q, q̇)``, Pinocchio's arguments bound."""
+        """The plant's terms at ``gravity`` as a function of ``(q, q̇)`` (Pinocchio's arguments bound): one
+        ``computeAllTerms``, returning ``J̇ q̇`` and leaving ``M`` and ``C q̇ + g`` in :meth:`dynamics_views`
+        (the values of :meth:`terms`' ``Jdot_qdot``, ``M`` and ``C @ dq + g``)."""
         pin = _pinocchio()
         ws = self._ws
         all_terms, acceleration = pin.computeAllTerms, pin.getFrameClassicalAcceleration
@@ -315,7 +309,9 @@ class UrdfArm:
         return dynamics
 
     def terms_function(self, gravity):
-        """:meth:`compute_terms` at ``gravity`` as a function of ``(q, q̇)``, Pinocchio's arguments bound."""
+        """:meth:`terms` without the tip Jacobian, at ``gravity``, as a function of ``(q, q̇)`` (Pinocchio's
+        arguments bound, the same calls as :meth:`terms`): returns ``(J̇ q̇, C, J̇)`` and leaves ``M`` and
+        ``g`` in :meth:`dynamics_views`."""
         pin = _pinocchio()
         ws = self._ws
         all_terms, acceleration = pin.computeAllTerms, pin.getFrameClassicalAcceleration
@@ -333,19 +329,6 @@ class UrdfArm:
             return tip_acc, C, jacobian_variation(model, data, frame, world)
 
         return terms
-
-    def compute_terms(self, q, dq, gravity) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`terms` without the tip Jacobian: returns ``(J̇ q̇, C, J̇)`` and leaves ``M`` and ``g`` in
-        :meth:`dynamics_views` (the same Pinocchio calls as :meth:`terms`)."""
-        pin = _pinocchio()
-        ws = self._ws
-        model, data, frame, world = ws.model, ws.data, ws.frame, pin.LOCAL_WORLD_ALIGNED
-        self._set_gravity(gravity)
-        pin.computeAllTerms(model, data, q, dq)
-        tip_acc = pin.getFrameClassicalAcceleration(model, data, frame, world).vector
-        C = pin.computeCoriolisMatrix(model, data, q, dq)
-        pin.computeJointJacobiansTimeVariation(model, data, q, dq)
-        return tip_acc, C, pin.getFrameJacobianTimeVariation(model, data, frame, world)
 
     def friction(self, dq) -> np.ndarray:
         return friction_law(self.viscous, self.coulomb, self.coulomb_velocity, dq)
