@@ -138,7 +138,9 @@ def check(model, system, x_o, q, tau) -> list[str]:
     data = mujoco.MjData(model)
     n_q = system.n_q
     lines = []
-    masses = sum(float(a._ws.model.inertias[j].mass) for a in system.arms for j in range(1, a._ws.model.njoints))
+    import xml.etree.ElementTree as ET
+
+    masses = sum(float(e.get("value")) for a in system.arms for e in ET.fromstring(a.urdf).iter("mass"))
     lines.append(f"total mass: MuJoCo {model.body_mass.sum():.6f} kg, "
                  f"URDF links + box {masses + system.obj.mass:.6f} kg")
     _state_to_mujoco(model, data, system, x_o, q, np.zeros(n_q), np.zeros(6))

@@ -320,6 +320,21 @@ class SpatialObject:
         set_("_Rg", Rg)
         set_("_I", I)
 
+    @property
+    def grasp_positions(self) -> np.ndarray:
+        """``r_i`` (m × 3, read-only): the grasp points in the object frame."""
+        return self._r
+
+    @property
+    def grasp_rotations(self) -> np.ndarray:
+        """``R_gi`` (m × 3 × 3, read-only): the tip frames' orientations in the object frame."""
+        return self._Rg
+
+    @property
+    def inertia_tensor(self) -> np.ndarray:
+        """``I`` (3 × 3, read-only): the inertia about the COM, object axes."""
+        return self._I
+
     def lever(self, x_o, i: int) -> np.ndarray:
         """``R(φ) r_i``: grasp point i relative to the COM, world axes."""
         return rotation_rpy(x_o[3:6]) @ self._r[i]

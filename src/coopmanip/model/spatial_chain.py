@@ -107,11 +107,11 @@ class SpatialChain:
         self.arms = system.arms
         self.gravity = system.gravity
         self._gravity = np.array(system.gravity, dtype=float)
-        self._r = np.ascontiguousarray(obj._r)
+        self._r = np.ascontiguousarray(obj.grasp_positions)
         self.grasp_points = self._r  # r_i: the grasp points in the object frame (m × 3)
-        self._Rg = np.ascontiguousarray(obj._Rg)
+        self._Rg = np.ascontiguousarray(obj.grasp_rotations)
         self._mass = float(obj.mass)
-        self._inertia = np.ascontiguousarray(obj._I)
+        self._inertia = np.ascontiguousarray(obj.inertia_tensor)
         self._viscous = np.array([v for a in self.arms for v in a.viscous], dtype=float)
         self._coulomb = np.array([c for a in self.arms for c in a.coulomb], dtype=float)
         self._coulomb_velocity = np.array([a.coulomb_velocity for a in self.arms], dtype=float)
@@ -254,12 +254,10 @@ class SpatialChain:
         object_wrenches(np.asarray(x_o, dtype=float), self._r, np.ascontiguousarray(h, dtype=float), h_o)
         return h_o
 
-    def accelerations(self, ev: ChainEvaluation, tau, ddx_o=None) -> ChainAccelerations:
-        """The constrained dynamics at ``ev`` under the applied joint torque ``tau`` (before friction);
-        ``ẍ_o`` into ``ddx_o`` if given."""
+    def accelerations(self, ev: ChainEvaluation, tau) -> ChainAccelerations:
+        """The constrained dynamics at ``ev`` under the applied joint torque ``tau`` (before friction)."""
         m = self.m
-        ddx_o = np.empty(6) if ddx_o is None else ddx_o
-        ddq, h, tau_f = np.empty(6 * m), np.empty((m, 6)), np.empty(6 * m)
+        ddx_o, ddq, h, tau_f = np.empty(6), np.empty(6 * m), np.empty((m, 6)), np.empty(6 * m)
         B, c = np.empty((m, 6, 6)), np.empty((m, 6))
         if not abs(ev.x_o[4]) <= self._pitch_limit:
             check_pitch_margin(ev.x_o)
