@@ -34,7 +34,8 @@ median is the cost without the other jobs' interruptions):
   inverse kinematics converge at once); the closed loop of the bundled example (computed torque,
   squeeze law, friction and a parameter error in the plant, the 5 s ``box_task``):
   ``simulate(..., engine="reference")``'s wall and CPU time, then the same loop written out with
-  plant step, plant outputs and controller step timed call by call;
+  plant step, plant outputs and controller step timed call by call, then physics only: a fresh
+  plant stepped along the same motion with the loop's torques (what ``mj_step`` is compared with);
 * with ``--baseline SRC``, the coopmanip at ``SRC`` (e.g. the starting commit's ``src/``) the same
   way, in a child process of this run, before this checkout's.
 
@@ -238,6 +239,7 @@ def closed_loop(duration: float) -> dict:
     clock = time.perf_counter
     parts = {name: np.empty(steps) for name in ("plant RK4 step", "plant outputs (sensor wrench, h)",
                                                 "controller step", "whole control step")}
+    torques = np.empty((steps, truth.n_q))
     state, integral, tau = plant.initial_state(task.reference(0.0)[0]), ctl.initial_integral(), np.zeros(truth.n_q)
     # as simulate() calls the controller: with the task evaluated on the whole grid where the step accepts it
     given = "reference" in inspect.signature(ctl.step).parameters
@@ -261,9 +263,19 @@ def closed_loop(duration: float) -> dict:
         parts["controller step"][k] = t2 - t1
         parts["plant RK4 step"][k] = t4 - t3
         parts["whole control step"][k] = t4 - t0
+        torques[k] = tau
+    # physics only along the same motion: a fresh plant stepped with the loop's torques, nothing else
+    replay = [plant.initial_state(task.reference(0.0)[0]), 0]
+
+    def step():
+        replay[0] = plant.step(replay[0], torques[replay[1]], DT)
+        replay[1] += 1
+
+    physics = _per_call(step, steps)
     return dict(wall=wall, cpu=cpu, steps=steps, error=float(np.abs(traj.x_o - traj.x_o_des).max()),
                 parts={name: _stats(us * 1e6) for name, us in parts.items()},
-                plant=_stats((parts["plant RK4 step"] + parts["plant outputs (sensor wrench, h)"]) * 1e6))
+                plant=_stats((parts["plant RK4 step"] + parts["plant outputs (sensor wrench, h)"]) * 1e6),
+                physics=_stats(physics))
 
 
 def ours(args) -> dict:
@@ -286,9 +298,10 @@ def report_ours(label: str, res: dict, mj: dict) -> None:
     print("  the same loop, each part timed (median / mean µs per control step):")
     for name, (med, mean) in loop["parts"].items():
         print(f"    {name:36s} {med:9.1f} / {mean:9.1f}")
-    plant_us = loop["plant"][0]
-    print(f"  plant per control step (RK4 step + outputs, median): {plant_us:.1f} µs = "
-          + ", ".join(f"{plant_us / us:.1f}× MuJoCo {name}" for name, us in mj.items()))
+    for label, (us, mean) in (("plant per control step in the loop (RK4 step + outputs)", loop["plant"]),
+                              ("physics only: the plant stepped with the loop's torques", loop["physics"])):
+        print(f"  {label}: {us:.1f} / {mean:.1f} µs = "
+              + ", ".join(f"{us / mj_us:.1f}× MuJoCo {name}" for name, mj_us in mj.items()))
 
 
 def main() -> None:
