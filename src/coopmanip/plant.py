@@ -16,16 +16,24 @@ plant serves planar and spatial systems. The
 state is advanced with classical RK4 between control instants (zero-order-hold
 torques; the physical disturbance ``τ_d(t)`` and friction are evaluated at every
 stage).
+
+For a spatial object held by six-joint URDF arms the plant evaluates the chain through
+:class:`~coopmanip.model.spatial_chain.SpatialChain` (Pinocchio per arm, the cooperative
+algebra compiled): the same equations, state and integrator, θ̈ and h from the same
+constrained system by block elimination, each RK4 stage's joints by Newton's method from
+a prediction of them; :func:`constrained_dynamics` and :func:`~coopmanip.model.system.joint_state`
+are its oracle (``tests/test_spatial_compiled.py``).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
 from coopmanip.model.interface import KinematicsError
+from coopmanip.model.spatial_chain import SpatialChain, has_spatial_chain
 from coopmanip.model.system import CooperativeSystem, chain_terms, joint_state
 
 __all__ = ["SimulationError", "ActuatorFault", "first_control_step", "NEVER", "PlantState", "Accelerations",
@@ -74,13 +82,27 @@ class WindowedSineDisturbance:
 
 @dataclass(frozen=True)
 class PlantState:
-    """Time, object state and the joint state that holds it."""
+    """Time, object state and the joint state that holds it.
+
+    A plant may keep its evaluation of the chain at this state in ``evaluation`` (derived
+    data, like a cache: the arm terms that :meth:`Plant.outputs` and :meth:`Plant.step` at
+    this state share); it is not part of the state's value.
+    """
 
     t: float
     x_o: np.ndarray
     dx_o: np.ndarray
     q: np.ndarray
     dq: np.ndarray
+    evaluation: object = field(default=None, repr=False, compare=False)
+
+    def __getstate__(self) -> dict:
+        """Pickled without the plant's evaluation (derived data of one process)."""
+        return {k: (None if k == "evaluation" else v) for k, v in self.__dict__.items()}
+
+    def __setstate__(self, state: dict) -> None:
+        for k, v in state.items():
+            object.__setattr__(self, k, v)
 
 
 @dataclass(frozen=True)
@@ -152,6 +174,15 @@ class ActuatorFault:
         return tau
 
 
+class _Held:
+    """A plant's derived data kept with a :class:`PlantState` (its ``evaluation``)."""
+
+    __slots__ = ("chain", "J_tip", "ev", "tau", "acc")
+
+    def __init__(self, chain, J_tip) -> None:
+        self.chain, self.J_tip, self.ev, self.tau, self.acc = chain, J_tip, None, None, None
+
+
 @dataclass(frozen=True)
 class Plant:
     """The true system and how it is integrated.
@@ -166,11 +197,23 @@ class Plant:
     substeps: int = 1
     max_speed: float = 50.0  # rad/s or m/s; beyond this the run has diverged
     fault: ActuatorFault | None = None  # an actuator that stops delivering torque (SPEC §7)
+    _chain: SpatialChain | None = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.fault is not None and not self.fault.joint < self.system.n_q:
             raise ValueError(f"fault.joint: {self.fault.joint} is not a joint of this system (0 … "
                              f"{self.system.n_q - 1})")
+        # spatial systems of URDF arms: the same equations through Pinocchio and compiled algebra
+        object.__setattr__(self, "_chain", SpatialChain(self.system) if has_spatial_chain(self.system) else None)
+
+    def __getstate__(self) -> dict:
+        """Pickled without the chain's workspace (rebuilt on unpickling)."""
+        return {k: v for k, v in self.__dict__.items() if k != "_chain"}
+
+    def __setstate__(self, state: dict) -> None:
+        for k, v in state.items():
+            object.__setattr__(self, k, v)
+        self.__post_init__()
 
     def applied_torque(self, tau, k: int, dt: float) -> np.ndarray:
         """What the actuators deliver at control step ``k`` (``dt`` apart) when ``tau`` is commanded."""
@@ -197,13 +240,103 @@ class Plant:
 
     def outputs(self, state: PlantState, tau) -> Accelerations:
         """Accelerations, wrenches ``h`` and friction at a state under torque ``tau`` (+ ``τ_d``)."""
+        if self._chain is not None:
+            acc = self._accelerations(state, np.asarray(tau, float) + self.tau_d(state.t))
+            return Accelerations(acc.ddx_o, acc.ddq, acc.h, acc.tau_friction)
         return constrained_dynamics(
             self.system, state.x_o, state.dx_o, state.q, state.dq, np.asarray(tau, float) + self.tau_d(state.t)
         )
 
+    def object_wrenches(self, state: PlantState, h) -> np.ndarray:
+        """``h_o = J_oqᵀ h``: end-effector wrenches ``h`` (m × n) moved to the object's COM at ``state``."""
+        if self._chain is not None:
+            return self._chain.object_wrenches(state.x_o, h)
+        terms = chain_terms(self.system, state.x_o, state.dx_o, state.q, state.dq)
+        return terms.J_oq.T @ np.ravel(h)
+
+    def _held(self, state: PlantState) -> "_Held":
+        """What this plant keeps with ``state``: its chain evaluation there (made once) and the last torque's
+        accelerations (the sensors' wrench under the new torque and the step's first stage share them)."""
+        chain, held = self._chain, state.evaluation
+        if held is None or held.chain is not chain:
+            held = _Held(chain, None)
+            object.__setattr__(state, "evaluation", held)  # derived data, not the state's value
+        if held.ev is None:
+            if held.J_tip is not None:  # the inverse kinematics' tip Jacobians
+                held.ev = chain.evaluate(state.x_o, state.dx_o, state.q, state.dq, held.J_tip)
+            else:
+                held.ev = chain.evaluate_state(state.x_o, state.dx_o, state.q, state.dq)
+        return held
+
+    def _evaluation(self, state: PlantState):
+        return self._held(state).ev
+
+    def _accelerations(self, state: PlantState, tau):
+        """The chain's accelerations at ``state`` under the applied torque ``tau`` (commanded + disturbance)."""
+        held = self._held(state)
+        if held.tau is not None and np.array_equal(held.tau, tau):
+            return held.acc
+        acc = self._chain.accelerations(held.ev, tau)
+        for a in (acc.ddx_o, acc.ddq, acc.h, acc.tau_friction):
+            a.setflags(write=False)  # shared by the calls at this state and torque
+        held.tau, held.acc = tau, acc
+        return acc
+
+    def _step_spatial(self, state: PlantState, tau, dt: float) -> PlantState:
+        """:meth:`step` through :class:`~coopmanip.model.spatial_chain.SpatialChain`: the same RK4 stages.
+
+        The stages' states and accelerations live in one array (``x, v, a1 … a4, x_k, v_k``,
+        :func:`~coopmanip.model.chain_kernels.rk4_stage`, the same expressions as the generic
+        path). Each stage's inverse kinematics starts from a prediction of its joints from an
+        earlier point, so that Newton's method reaches the same round-off floor in one iteration or
+        none: stage 2 from the step's start and stage 4 from stage 3, ``q_b + B_b Δx_o + ½ δt² c_b``
+        (``q̇ = B ẋ_o``, ``q̈ = B ẍ_o + c``; error O(δt³), δt = h/2); stage 3 from stage 2 and the
+        step's end from stage 4, ``q_b + B_b Δx_o``, their poses being O(h²) and O(h³) apart.
+        """
+        chain = self._chain
+        h = dt / self.substeps
+        t, q, dq, J = state.t, state.q, state.dq, None
+        rk = chain.rk4_start(state.x_o, state.dx_o)
+        for k in range(self.substeps):
+            if k:
+                a1 = chain.accelerations(chain.evaluate(rk[0], rk[1], q, dq, J), tau + self.tau_d(t))
+            else:
+                a1 = self._accelerations(state, tau + self.tau_d(t))
+            rk[2] = a1.ddx_o
+            x, B, c = rk[0].copy(), a1.B, a1.c
+            tau_mid = tau + self.tau_d(t + h / 2)
+            t_k = t + h / 2  # the stage's time, for a refusal's message
+            try:
+                stages = chain.stage(2, h, rk, x, q, B, c, h * h / 8, tau_mid)
+                if stages is not None:
+                    q2, B2, _ = stages
+                    stages = chain.stage(3, h, rk, rk[8], q2, B2, c, 0.0, tau_mid)
+                if stages is not None:
+                    q3, B3, c3 = stages
+                    t_k = t + h
+                    stages = chain.stage(4, h, rk, rk[9], q3, B3, c3, h * h / 8, tau + self.tau_d(t + h))
+                if stages is not None:
+                    q4, B4, _ = stages
+                    stages = chain.stage_joints(5, h, rk, rk[10], q4, B4, c, 0.0)
+            except KinematicsError as err:
+                raise SimulationError(f"t = {t_k:.4f} s: {err}") from None
+            t = t + h
+            if stages is None:
+                raise SimulationError(f"t = {t_k:.4f} s: the state is not finite; the run diverged")
+            q, dq, J = stages
+            rk[0], rk[1] = rk[6], rk[7]
+        x, v = rk[0].copy(), rk[1].copy()
+        if np.abs(dq).max() > self.max_speed or np.abs(v).max() > self.max_speed:
+            raise SimulationError(
+                f"t = {t:.4f} s: joint speed {np.abs(dq).max():.3g} exceeds {self.max_speed:g}; the run diverged"
+            )
+        return PlantState(t, x, v, q, dq, _Held(chain, J))
+
     def step(self, state: PlantState, tau, dt: float) -> PlantState:
         """Advance by ``dt`` with the torque ``tau`` held (zero-order hold), RK4."""
         tau = np.asarray(tau, dtype=float)
+        if self._chain is not None:
+            return self._step_spatial(state, tau, dt)
         t, x, v, q = state.t, state.x_o, state.dx_o, state.q
         h = dt / self.substeps
         joints = (state.q, state.dq)  # the state's joints hold its object pose: no IK at the first stage

@@ -17,8 +17,8 @@ import numpy as np
 
 from coopmanip.controllers.cooperative import CooperativeController, Measurement
 from coopmanip.controllers.faults import ControllerSwitch
-from coopmanip.forces import object_wrenches, split_wrench
-from coopmanip.model.system import chain_terms, is_analytic_planar
+from coopmanip.forces import split_wrench
+from coopmanip.model.system import is_analytic_planar
 from coopmanip.plant import Plant, SimulationError
 
 __all__ = ["SensorNoise", "Trajectory", "simulate", "SimulationError", "MAX_RECORDING_BYTES", "recording_bytes",
@@ -73,9 +73,12 @@ def simulate(
     """Run the closed loop from the task's start at rest for ``duration`` seconds.
 
     ``engine="compiled"`` (default) runs plant and controller in compiled code
-    (:mod:`coopmanip.kernels`); ``"reference"`` runs the numpy modules step by step
-    (slow, the readable oracle). Both give the same trajectory to round-off for the
-    same seed. Raises :class:`SimulationError` (naming the time) if the run diverges.
+    (:mod:`coopmanip.kernels`, planar analytic arms); ``"reference"`` runs the plant and
+    the controller step by step: the numpy modules (slow, the readable oracle), or, for a
+    spatial object held by URDF arms, the same equations through Pinocchio and the
+    compiled chain algebra of :mod:`coopmanip.model.spatial_chain` (tested against the
+    numpy modules). Both engines give the same trajectory to round-off for the same seed.
+    Raises :class:`SimulationError` (naming the time) if the run diverges.
 
     An actuator fault is the plant's (``plant.fault``); ``switch`` is the controller's response
     to it (SPEC §7: from the switch instant the ``switch.after`` law acts, the squeeze
@@ -198,27 +201,28 @@ def _simulate_reference(plant, controller, steps, sensors, seed, progress, switc
     tau_held = np.zeros(n_q)  # what the actuators deliver over [t_k, t_k+1)
     law, k_switch = controller, (switch.step(dt) if switch is not None else -1)
     nz_q, nz_dq, nz_h = sensor_noise_arrays(sensors, seed, steps, n_q)
+    t_grid = np.arange(N) * dt
+    x_d, dx_d, ddx_d = controller.task.reference(t_grid)  # the task at every control instant, at once
     for k in range(N):
         t = k * dt
         h_prev = plant.outputs(state, tau_held).h
         q_m, dq_m, h_m = state.q + nz_q[k], state.dq + nz_dq[k], h_prev + nz_h[k].reshape(m, n)
         if k == k_switch:  # the fault detected: the underactuated law, the squeeze integral carried over
             law, integral = switch.after, switch.carry(controller, integral)
-        out = law.step(Measurement(t, q_m, dq_m, h_m), integral)
+        out = law.step(Measurement(t, q_m, dq_m, h_m), integral, reference=(x_d[k], dx_d[k], ddx_d[k]))
         integral = out.integral
         tau_held = plant.applied_torque(out.tau, k, dt)
         acc = plant.outputs(state, tau_held)
-        terms = chain_terms(system, state.x_o, state.dx_o, state.q, state.dq)
-        x_d, dx_d, _ = controller.task.reference(t)
-        rec["x_o"][k], rec["dx_o"][k], rec["x_o_des"][k], rec["dx_o_des"][k] = state.x_o, state.dx_o, x_d, dx_d
+        rec["x_o"][k], rec["dx_o"][k] = state.x_o, state.dx_o
         rec["q"][k], rec["dq"][k], rec["tau"][k], rec["tau_d"][k] = state.q, state.dq, out.tau, plant.tau_d(t)
         rec["tau_applied"][k] = tau_held
         rec["h"][k] = acc.h
-        rec["h_oS"][k] = split_wrench(system, object_wrenches(terms, acc.h))[0]
+        rec["h_oS"][k] = split_wrench(system, plant.object_wrenches(state, acc.h))[0]
         rec["lam"][k, : out.lam.size] = out.lam
         if k < steps:
             state = plant.step(state, tau_held, dt)
         if progress is not None:
             progress(t)
-    return Trajectory(t=np.arange(N) * dt, **rec)
+    rec["x_o_des"][:], rec["dx_o_des"][:] = x_d, dx_d
+    return Trajectory(t=t_grid, **rec)
 

@@ -14,16 +14,21 @@ from typing import Protocol
 
 import numpy as np
 
+from coopmanip.controllers.spatial_kernels import position_torques as compiled_position_torques
+from coopmanip.controllers.spatial_kernels import squeeze as compiled_squeeze
 from coopmanip.forces import (
+    MAX_PARTITION_CONDITION,
     SqueezePartition,
     object_wrenches,
     position_torques,
     split_wrench,
     squeeze_coordinates,
     squeeze_partition,
+    squeeze_pseudo_inverse,
     squeeze_torques,
 )
 from coopmanip.kernels.layout import ControllerArrays
+from coopmanip.model.spatial_chain import SpatialChain, has_spatial_chain
 from coopmanip.model.system import CooperativeSystem, SystemError_, chain_terms, object_state, reduced_dynamics
 from coopmanip.task import QuinticTask
 
@@ -79,9 +84,13 @@ class CooperativeController:
     dt: float
     name: str = "controller"
     _controlled: tuple[int, ...] = field(init=False, repr=False, compare=False)
+    _chain: SpatialChain | None = field(init=False, repr=False, compare=False)
+    _arrays: tuple = field(init=False, repr=False, compare=False, default=())
 
     def __post_init__(self) -> None:
         sys_ = self.system
+        # spatial systems of URDF arms: the chain terms through Pinocchio and compiled algebra (same results)
+        object.__setattr__(self, "_chain", SpatialChain(sys_) if has_spatial_chain(sys_) else None)
         if self.squeeze is None:
             controlled = ()
         elif sys_.n_passive == 0:
@@ -105,6 +114,28 @@ class CooperativeController:
                 v = np.broadcast_to(np.asarray(getattr(self.squeeze, name), float), (k,)).copy()
                 object.__setattr__(self.squeeze, name, v)
         object.__setattr__(self, "_controlled", controlled)
+        if self._chain is not None:
+            self._set_arrays()
+
+    def _set_arrays(self) -> None:
+        """The constants of the compiled step: passive mask, ``(Â Âᵀ)⁻¹ Â``, controlled and uncontrolled indices."""
+        sq = self.squeeze
+        unc = () if sq is None or sq.partition is None else sq.partition.uncontrolled
+        object.__setattr__(self, "_arrays", (
+            np.array(self.system.passive, dtype=np.bool_), squeeze_pseudo_inverse(self.system),
+            np.array(self._controlled, dtype=np.int64), np.array(unc, dtype=np.int64)))
+
+    def __getstate__(self) -> dict:
+        """Pickled without the chain's workspace (rebuilt on unpickling)."""
+        return {k: v for k, v in self.__dict__.items() if k not in ("_chain", "_arrays")}
+
+    def __setstate__(self, state: dict) -> None:
+        for k, v in state.items():
+            object.__setattr__(self, k, v)
+        chain = SpatialChain(self.system) if has_spatial_chain(self.system) else None
+        object.__setattr__(self, "_chain", chain)
+        if chain is not None:
+            self._set_arrays()
 
     def initial_integral(self) -> np.ndarray:
         return np.zeros(len(self._controlled))
@@ -128,12 +159,18 @@ class CooperativeController:
             squeeze_desired=np.array(() if sq is None else sq.desired, float).reshape(-1),
         )
 
-    def step(self, meas: Measurement, integral: np.ndarray) -> ControlOutput:
-        """One control instant: sensors in, torques out."""
+    def step(self, meas: Measurement, integral: np.ndarray, *, reference=None) -> ControlOutput:
+        """One control instant: sensors in, torques out.
+
+        ``reference``: the task's ``(x_o^d, ẋ_o^d, ẍ_o^d)`` at ``meas.t`` when the caller has it
+        (the simulator evaluates the task at every control instant at once); else evaluated here.
+        """
+        if self._chain is not None:
+            return self._step_spatial(meas, integral, self.task.reference(meas.t) if reference is None else reference)
         sys_ = self.system
         x_o, dx_o = object_state(sys_, meas.q, meas.dq)
         terms = chain_terms(sys_, x_o, dx_o, q=meas.q)  # joints by IK, on the branch nearest the encoders
-        x_d, dx_d, ddx_d = self.task.reference(meas.t)
+        x_d, dx_d, ddx_d = self.task.reference(meas.t) if reference is None else reference
         e, de = x_o - x_d, dx_o - dx_d
         dyn = reduced_dynamics(terms)
         ddx_c = self.law.acceleration(e, de, ddx_d, dyn, dx_o)
@@ -146,4 +183,34 @@ class CooperativeController:
             tau_S, _ = squeeze_torques(sys_, terms, lam_c, self.squeeze.partition)
             tau = tau + tau_S
             integral = integral + self.dt * (self.squeeze.desired - lam)
+        return ControlOutput(tau, integral, x_o, dx_o, lam)
+
+    def _step_spatial(self, meas: Measurement, integral: np.ndarray, reference) -> ControlOutput:
+        """:meth:`step` for a spatial system of URDF arms: the same equations on the chain's per-arm blocks
+        (:meth:`~coopmanip.model.spatial_chain.SpatialChain.reduced`, the compiled torques of
+        :mod:`coopmanip.controllers.spatial_kernels`); the law as in :meth:`step`."""
+        chain = self._chain
+        passive, P, controlled, uncontrolled = self._arrays
+        x_o, dx_o = chain.object_state(meas.q, meas.dq)
+        rc = chain.reduced(x_o, dx_o, meas.q)  # joints by IK, on the branch nearest the encoders
+        x_d, dx_d, ddx_d = reference
+        ddx_c = np.asarray(self.law.acceleration(x_o - x_d, dx_o - dx_d, ddx_d, rc.dyn, dx_o), dtype=float)
+        tau = np.empty(len(passive))
+        if not compiled_position_torques(ddx_c, dx_o, rc.dq, rc.B, rc.Bdot_dx, rc.M, rc.C, rc.g, rc.M_o, rc.bias_o,
+                                         rc.W, rc.D, passive, tau):
+            raise np.linalg.LinAlgError("Singular matrix")
+        lam = np.zeros(0)
+        sq = self.squeeze
+        if sq is not None:
+            lam_c = sq.desired + sq.gain * integral
+            tau_S, lam_S, lam = np.empty(len(passive)), np.empty(P.shape[0]), np.empty(len(controlled))
+            cond = compiled_squeeze(x_o, chain.grasp_points, np.ascontiguousarray(meas.h, dtype=float), rc.D, P,
+                                    controlled, uncontrolled, passive, lam_c, tau_S, lam_S, lam)
+            if not cond < MAX_PARTITION_CONDITION:
+                raise SystemError_(
+                    f"squeeze.uncontrolled = {list(uncontrolled)}: these components cannot follow the passive joints "
+                    f"at this pose (eq. 14 has condition number {cond:.2g}); choose another set"
+                )
+            tau = tau + tau_S
+            integral = integral + self.dt * (sq.desired - lam)
         return ControlOutput(tau, integral, x_o, dx_o, lam)

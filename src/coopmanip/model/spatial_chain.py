@@ -1,0 +1,270 @@
+"""The spatial closed chain evaluated fast: Pinocchio per arm, the cooperative algebra compiled.
+
+:class:`SpatialChain` is a workspace for one spatial system whose arms are all
+:class:`~coopmanip.model.urdf.UrdfArm` (six joints) and whose object is a
+:class:`~coopmanip.model.objects.SpatialObject`. It gives the plant what
+:func:`coopmanip.model.system.joint_state` and :func:`coopmanip.plant.constrained_dynamics`
+give, with the same equations and results to round-off (tested against them):
+
+* :meth:`SpatialChain.joints`: ``q`` by each arm's Newton inverse kinematics (one
+  Pinocchio call per iterate, :meth:`~coopmanip.model.urdf.UrdfArm.solve_tip`) and
+  ``q̇ = J_tip⁻¹ J_o ẋ_o`` (eq. 1) from the Jacobians the inverse kinematics ended with;
+* :meth:`SpatialChain.evaluate`: the arm terms at ``(q, q̇)``, one ``computeAllTerms`` per arm
+  (:meth:`~coopmanip.model.urdf.UrdfArm.write_dynamics`), kept in a :class:`ChainEvaluation`;
+* :meth:`SpatialChain.accelerations`: the constrained dynamics at an evaluation under a torque
+  (:func:`coopmanip.model.chain_kernels.constrained_accelerations`), so that several torques
+  at one state (the sensors' wrench under the held torque, then the new torque) share the
+  arm terms.
+
+Like Pinocchio's Data (and the arms' own workspaces), it is scratch space: one workspace
+must not be used from two threads at once.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from coopmanip.model.chain_kernels import (
+    constrained_accelerations,
+    gather_dynamics,
+    grasp_targets,
+    joint_velocities,
+    object_from_tip,
+    object_wrenches,
+    reduced_chain,
+    rk4_stage,
+)
+from coopmanip.model.interface import KinematicsError
+from coopmanip.model.objects import PITCH_MARGIN, SpatialObject, check_pitch_margin
+from coopmanip.model.system import ReducedDynamics
+from coopmanip.model.urdf import ArmKinematicsError, TipSolver, UrdfArm
+
+__all__ = ["SpatialChain", "ChainEvaluation", "ChainAccelerations", "ReducedChain", "has_spatial_chain"]
+
+
+def has_spatial_chain(system) -> bool:
+    """Whether :class:`SpatialChain` models ``system``: a spatial object held by six-joint URDF arms."""
+    return isinstance(system.obj, SpatialObject) and all(type(a) is UrdfArm and a.n == 6 for a in system.arms)
+
+
+@dataclass(frozen=True)
+class ChainEvaluation:
+    """The chain at one state: joints, tip Jacobians and each arm's dynamic terms (stacked, arm 1 first)."""
+
+    x_o: np.ndarray
+    dx_o: np.ndarray
+    q: np.ndarray  # (6m,)
+    dq: np.ndarray
+    J_tip: np.ndarray  # (m, 6, 6)
+    M: np.ndarray  # (m, 6, 6)
+    bias: np.ndarray  # (m, 6)  C_i q̇_i + g_i
+    tip_acc: np.ndarray  # (m, 6)  J̇_tip,i q̇_i
+
+
+@dataclass(frozen=True)
+class ReducedChain:
+    """The chain at one state as the controller uses it: per arm (stacked) and the reduced model."""
+
+    x_o: np.ndarray
+    dx_o: np.ndarray
+    q: np.ndarray  # (6m,)
+    dq: np.ndarray
+    B: np.ndarray  # (m, 6, 6)  q̇_i = B_i ẋ_o
+    Bdot_dx: np.ndarray  # (m, 6)  Ḃ_i ẋ_o
+    M: np.ndarray  # (m, 6, 6)  each arm's M_i, C_i, g_i
+    C: np.ndarray
+    g: np.ndarray  # (m, 6)
+    M_o: np.ndarray  # (6, 6) the object's
+    bias_o: np.ndarray  # (6,) C_o ẋ_o + g_o
+    W: np.ndarray  # (6, 6)
+    D: np.ndarray  # (m, 6, 6)  G_i⁻¹ J_tip,i: the blocks of D = J_oq⁻¹ J_tip (eq. 13)
+    dyn: ReducedDynamics  # M̄, C̄, ḡ (eq. 7)
+
+
+@dataclass(frozen=True)
+class ChainAccelerations:
+    """The constrained dynamics at one evaluation under one torque (named result)."""
+
+    ddx_o: np.ndarray
+    ddq: np.ndarray
+    h: np.ndarray  # (m, 6) wrench of end-effector i on the object at its grasp point, world axes
+    tau_friction: np.ndarray
+    B: np.ndarray  # (m, 6, 6)  q̇_i = B_i ẋ_o
+    c: np.ndarray  # (m, 6)     q̈_i = B_i ẍ_o + c_i
+
+
+class SpatialChain:
+    """Workspace evaluating one spatial system's closed chain (module docstring)."""
+
+    def __init__(self, system) -> None:
+        if not has_spatial_chain(system):
+            raise ValueError("SpatialChain: needs a SpatialObject held by six-joint UrdfArm arms")
+        obj = system.obj
+        self.system = system
+        self.m = system.m
+        self.arms = system.arms
+        self.gravity = system.gravity
+        self._gravity = np.array(system.gravity, dtype=float)
+        self._r = np.ascontiguousarray(obj.grasp_positions)
+        self.grasp_points = self._r  # r_i: the grasp points in the object frame (m × 3)
+        self._Rg = np.ascontiguousarray(obj.grasp_rotations)
+        self._mass = float(obj.mass)
+        self._inertia = np.ascontiguousarray(obj.inertia_tensor)
+        self._viscous = np.array([v for a in self.arms for v in a.viscous], dtype=float)
+        self._coulomb = np.array([c for a in self.arms for c in a.coulomb], dtype=float)
+        self._coulomb_velocity = np.array([a.coulomb_velocity for a in self.arms], dtype=float)
+        self._pitch_limit = np.pi / 2 - PITCH_MARGIN
+        self._solve = TipSolver(self.arms)
+        self._home = np.array([v for a in self.arms for v in a.q_home], dtype=float)
+        m = self.m
+        self._cand = np.empty((m, 6))
+        self._tip_acc = np.empty((m, 6))
+        self._scratch = (np.empty(6 * m), np.empty((m, 6)), np.empty(6 * m), np.empty((m, 6, 6)), np.empty((m, 6)))
+        self._R_t = np.empty((self.m, 3, 3))
+        self._p_t = np.empty((self.m, 3))
+        views = [a.dynamics_views() for a in self.arms]
+        self._M_views = tuple(v[0] for v in views)
+        self._nle_views = tuple(v[1] for v in views)
+        self._g_views = tuple(v[2] for v in views)
+        self._dynamics = tuple(a.dynamics_function(self.gravity) for a in self.arms)
+        self._terms = tuple(a.terms_function(self.gravity) for a in self.arms)
+        self.n_q = system.n_q
+
+    def joints(self, x_o, dx_o, q_seed):
+        """``(q, q̇, J_tip)`` holding the object at ``(x_o, ẋ_o)``: Newton from ``q_seed`` (continuity).
+
+        Raises :class:`KinematicsError` naming the arm (as :func:`~coopmanip.model.system.joint_state`).
+        """
+        if not abs(x_o[4]) <= self._pitch_limit:
+            check_pitch_margin(x_o)
+        R_t, p_t = self._R_t, self._p_t
+        grasp_targets(x_o, self._r, self._Rg, R_t, p_t)
+        try:
+            q, J_tip = self._solve(R_t, p_t, q_seed)
+        except ArmKinematicsError as err:
+            raise KinematicsError(f"arm {err.arm + 1}: {err}") from None
+        dq = np.empty(6 * self.m)
+        if not joint_velocities(x_o, dx_o, self._r, J_tip, dq):
+            raise np.linalg.LinAlgError("Singular matrix")
+        return q, dq, J_tip
+
+    def evaluate(self, x_o, dx_o, q, dq, J_tip) -> ChainEvaluation:
+        """Each arm's ``M``, ``C q̇ + g`` and ``J̇ q̇`` at ``(q, q̇)`` (Pinocchio), with the given tip Jacobians."""
+        m = self.m
+        M = np.empty((m, 6, 6))
+        bias = np.empty((m, 6))
+        tip_acc = np.empty((m, 6))
+        for i, dynamics in enumerate(self._dynamics):
+            tip_acc[i] = dynamics(q[6 * i: 6 * i + 6], dq[6 * i: 6 * i + 6])
+        gather_dynamics(self._M_views, self._nle_views, M, bias)
+        return ChainEvaluation(x_o, dx_o, q, dq, J_tip, M, bias, tip_acc)
+
+    def evaluate_state(self, x_o, dx_o, q, dq) -> ChainEvaluation:
+        """:meth:`evaluate` at joints already known (the tip Jacobians from Pinocchio)."""
+        J_tip = np.empty((self.m, 6, 6))
+        for i, arm in enumerate(self.arms):
+            J_tip[i] = arm.tip_jacobian(q[6 * i: 6 * i + 6])
+        return self.evaluate(np.asarray(x_o, float), np.asarray(dx_o, float), np.asarray(q, float),
+                             np.asarray(dq, float), J_tip)
+
+    # -- RK4 stages of the plant (coopmanip.plant.Plant.step): x_k, v_k and the a_k in one array --
+
+    def rk4_start(self, x_o, dx_o) -> np.ndarray:
+        """The stage array of one RK4 step from ``(x_o, ẋ_o)`` (:func:`~coopmanip.model.chain_kernels.rk4_stage`)."""
+        rk = np.empty((11, 6))
+        rk[0], rk[1] = x_o, dx_o
+        return rk
+
+    def stage_joints(self, k: int, h: float, rk, x_b, q_b, B_b, c_b, s_b: float):
+        """Stage ``k``'s object state into ``rk`` and its joints ``(q_k, q̇_k, J_tip)`` by inverse kinematics
+        from the prediction ``q_b + B_b (x_k − x_b) + s_b c_b`` (:func:`~coopmanip.model.chain_kernels.rk4_stage`);
+        ``None`` if the state is not finite."""
+        cand = self._cand
+        if not rk4_stage(k, h, rk, x_b, q_b, B_b, c_b, s_b, self._r, self._Rg, cand, self._R_t, self._p_t):
+            return None
+        x_k = rk[6]
+        if not abs(x_k[4]) <= self._pitch_limit:
+            check_pitch_margin(x_k)
+        try:
+            q_k, J_tip = self._solve(self._R_t, self._p_t, cand)
+        except ArmKinematicsError as err:
+            raise KinematicsError(f"arm {err.arm + 1}: {err}") from None
+        dq_k = np.empty(6 * self.m)
+        if not joint_velocities(x_k, rk[7], self._r, J_tip, dq_k):
+            raise np.linalg.LinAlgError("Singular matrix")
+        return q_k, dq_k, J_tip
+
+    def stage(self, k: int, h: float, rk, x_b, q_b, B_b, c_b, s_b: float, tau):
+        """RK4 stage ``k`` (2, 3, 4) whole: its state into ``rk`` and its joints (:meth:`stage_joints`), its
+        ``ẍ_o`` under the applied torque ``tau`` into ``rk[k + 1]``. Returns ``(q_k, B, c)``, ``B`` and ``c``
+        (``q̇ = B ẋ_o``, ``q̈ = B ẍ_o + c`` at the stage) work arrays valid until the next call; ``None`` if
+        the state is not finite."""
+        joints = self.stage_joints(k, h, rk, x_b, q_b, B_b, c_b, s_b)
+        if joints is None:
+            return None
+        q_k, dq_k, J_tip = joints
+        tip_acc = self._tip_acc
+        for i, dynamics in enumerate(self._dynamics):
+            tip_acc[i] = dynamics(q_k[6 * i: 6 * i + 6], dq_k[6 * i: 6 * i + 6])
+        s = self._scratch
+        if not constrained_accelerations(rk[6], rk[7], dq_k, J_tip, self._M_views, self._nle_views, tip_acc, tau,
+                                         self._viscous, self._coulomb, self._coulomb_velocity, self._mass,
+                                         self._inertia, self._r, self._gravity, rk[k + 1], *s):
+            raise np.linalg.LinAlgError("Singular matrix")
+        return q_k, s[3], s[4]
+
+    def object_state(self, q, dq, *, arm: int = 0):
+        """``(x_o, ẋ_o)`` from the joints of one arm (:func:`~coopmanip.model.system.object_state`)."""
+        a = self.arms[arm]
+        q, dq = np.asarray(q, dtype=float), np.asarray(dq, dtype=float)
+        sl = slice(6 * arm, 6 * arm + 6)
+        J = a.tip_kinematics(q[sl])
+        R, p = a.tip_views()
+        x_o, dx_o = np.empty(6), np.empty(6)
+        if not object_from_tip(R, p, J, dq[sl], self._r[arm], self._Rg[arm], x_o, dx_o):
+            raise np.linalg.LinAlgError("Singular matrix")
+        return x_o, dx_o
+
+    def reduced(self, x_o, dx_o, q_near=None) -> ReducedChain:
+        """The chain at ``(x_o, ẋ_o)`` as the controller uses it (:class:`ReducedChain`): the joints by inverse
+        kinematics from ``q_near`` (each arm's ``q_home`` when ``None``), each arm's terms (Pinocchio), the
+        reduced model (eq. 7) (:func:`~coopmanip.model.chain_kernels.reduced_chain`)."""
+        x_o, dx_o = np.asarray(x_o, dtype=float), np.asarray(dx_o, dtype=float)
+        q, dq, J_tip = self.joints(x_o, dx_o, self._home if q_near is None else q_near)
+        m = self.m
+        Jdot, tip_acc, C_arm = np.empty((m, 6, 6)), np.empty((m, 6)), np.empty((m, 6, 6))
+        for i, terms in enumerate(self._terms):
+            tip_acc[i], C_arm[i], Jdot[i] = terms(q[6 * i: 6 * i + 6], dq[6 * i: 6 * i + 6])
+        M_arm, g_arm = np.empty((m, 6, 6)), np.empty((m, 6))
+        gather_dynamics(self._M_views, self._g_views, M_arm, g_arm)
+        B, Bdot_dx, D = np.empty((m, 6, 6)), np.empty((m, 6)), np.empty((m, 6, 6))
+        Mbar, Cbar, gbar, M_o, bias_o, W = (np.empty((6, 6)), np.empty((6, 6)), np.empty(6), np.empty((6, 6)),
+                                            np.empty(6), np.zeros((6, 6)))
+        if not reduced_chain(x_o, dx_o, self._r, self._mass, self._inertia, self._gravity, J_tip, Jdot, tip_acc,
+                             M_arm, C_arm, g_arm, B, Bdot_dx, Mbar, Cbar, gbar, M_o, bias_o, W, D):
+            raise np.linalg.LinAlgError("Singular matrix")
+        return ReducedChain(x_o, dx_o, q, dq, B, Bdot_dx, M_arm, C_arm, g_arm, M_o, bias_o, W, D,
+                            ReducedDynamics(Mbar, Cbar, gbar))
+
+    def object_wrenches(self, x_o, h) -> np.ndarray:
+        """``h_o = J_oqᵀ h`` (:func:`coopmanip.forces.object_wrenches`): the wrenches ``h`` (m × 6) at the COM."""
+        h_o = np.empty(6 * self.m)
+        object_wrenches(np.asarray(x_o, dtype=float), self._r, np.ascontiguousarray(h, dtype=float), h_o)
+        return h_o
+
+    def accelerations(self, ev: ChainEvaluation, tau) -> ChainAccelerations:
+        """The constrained dynamics at ``ev`` under the applied joint torque ``tau`` (before friction)."""
+        m = self.m
+        ddx_o, ddq, h, tau_f = np.empty(6), np.empty(6 * m), np.empty((m, 6)), np.empty(6 * m)
+        B, c = np.empty((m, 6, 6)), np.empty((m, 6))
+        if not abs(ev.x_o[4]) <= self._pitch_limit:
+            check_pitch_margin(ev.x_o)
+        ok = constrained_accelerations(ev.x_o, ev.dx_o, ev.dq, ev.J_tip, ev.M, ev.bias, ev.tip_acc,
+                                       np.asarray(tau, dtype=float), self._viscous, self._coulomb,
+                                       self._coulomb_velocity, self._mass, self._inertia, self._r, self._gravity,
+                                       ddx_o, ddq, h, tau_f, B, c)
+        if not ok:
+            raise np.linalg.LinAlgError("Singular matrix")
+        return ChainAccelerations(ddx_o, ddq, h, tau_f, B, c)
