@@ -101,7 +101,7 @@ def test_blocks_equal_single_runs_bit_for_bit():
                       rate_bound=np.ones(3), x0=x0, q0=joint_state(nominal, x0))
     B, N = len(truths), steps + 1
     rec = Recording(*(np.zeros((N, 3, B)) for _ in range(2)), *(np.zeros((N, 6, B)) for _ in range(6)),
-                    np.zeros((N, 2, B)))
+                    np.zeros((N, 2, B)), np.zeros((N, 3, B)), np.zeros((N, 3, B)), np.zeros((N, 6, B)))
     out = IndexArrays(*(np.zeros(B) for _ in range(3)), np.zeros((3, B)), np.zeros((3, B)), np.zeros(B),
                       np.zeros(B, np.int64), np.zeros(B, np.int64))
     D = pack_disturbances(dists, 6)

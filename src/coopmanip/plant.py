@@ -4,10 +4,11 @@ Given joint torques, the object and joint accelerations and the end-effector
 wrenches ``h`` are solved together from the constrained equations (eq. 4 with
 ``Φ θ̈ + Φ̇ θ̇ = 0``, ``Φ = [J_o J]``):
 
-    [M  −Φᵀ] [θ̈]   [[0; τ + τ_d + τ_f] − C θ̇ − g]
+    [M  −Φᵀ] [θ̈]   [[0; τ_a + τ_d + τ_f] − C θ̇ − g]
     [Φ    0] [h ] = [−Φ̇ θ̇                       ].
 
-The chain of non-redundant arms has the object's n DOF (3 in the plane, 6 in space),
+``τ_a`` is the torque the actuators deliver for the commanded ``τ`` (an optional
+deadzone per joint, :func:`actuator_torque`). The chain of non-redundant arms has the object's n DOF (3 in the plane, 6 in space),
 so the integrated state is ``(x_o, ẋ_o)``; the joints follow from inverse kinematics
 on the branch held by continuity (closed form for the analytic planar arm, Newton's
 method seeded by the last ``q`` for URDF arms), and the loop closure is exact to
@@ -28,7 +29,8 @@ import numpy as np
 from coopmanip.model.interface import KinematicsError
 from coopmanip.model.system import CooperativeSystem, chain_terms, joint_state
 
-__all__ = ["SimulationError", "PlantState", "Accelerations", "constrained_dynamics", "Plant", "WindowedSineDisturbance"]
+__all__ = ["SimulationError", "PlantState", "Accelerations", "constrained_dynamics", "actuator_torque", "Plant",
+           "WindowedSineDisturbance"]
 
 
 class SimulationError(RuntimeError):
@@ -97,6 +99,17 @@ def joint_friction(system: CooperativeSystem, dq) -> np.ndarray:
     return np.concatenate([a.friction(dq[sl]) for a, sl in zip(system.arms, system.slices)])
 
 
+def actuator_torque(system: CooperativeSystem, tau) -> np.ndarray:
+    """The torque the actuators deliver for the commanded ``tau``: ``sign(τ) max(|τ| − d, 0)``
+    with each joint's deadzone ``d`` (an arm's ``deadzone``; ``τ`` itself where ``d = 0``)."""
+    tau = np.asarray(tau, dtype=float)
+    dead = [getattr(a, "deadzone", None) for a in system.arms]
+    if not any(d is not None and any(d) for d in dead):
+        return tau
+    d = np.concatenate([np.zeros(a.n) if dz is None else np.asarray(dz, float) for a, dz in zip(system.arms, dead)])
+    return np.copysign(np.maximum(np.abs(tau) - d, 0.0), tau)
+
+
 def constrained_dynamics(system: CooperativeSystem, x_o, dx_o, q, dq, tau) -> Accelerations:
     """Solve eq. (4) with the loop-closure constraint for ``θ̈`` and ``h`` together.
 
@@ -147,13 +160,14 @@ class Plant:
 
     def _rate(self, t, x_o, dx_o, q_near, tau, joints=None):
         q, dq = self._joints(t, x_o, dx_o, q_near) if joints is None else joints
-        acc = constrained_dynamics(self.system, x_o, dx_o, q, dq, tau + self.tau_d(t))
+        acc = constrained_dynamics(self.system, x_o, dx_o, q, dq, actuator_torque(self.system, tau) + self.tau_d(t))
         return acc.ddx_o, q
 
     def outputs(self, state: PlantState, tau) -> Accelerations:
-        """Accelerations, wrenches ``h`` and friction at a state under torque ``tau`` (+ ``τ_d``)."""
+        """Accelerations, wrenches ``h`` and friction at a state under the commanded torque ``tau`` (+ ``τ_d``)."""
         return constrained_dynamics(
-            self.system, state.x_o, state.dx_o, state.q, state.dq, np.asarray(tau, float) + self.tau_d(state.t)
+            self.system, state.x_o, state.dx_o, state.q, state.dq,
+            actuator_torque(self.system, tau) + self.tau_d(state.t)
         )
 
     def step(self, state: PlantState, tau, dt: float) -> PlantState:

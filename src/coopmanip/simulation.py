@@ -1,10 +1,29 @@
 """Closed-loop simulation: digital controller, sensors and the exact plant.
 
 The simulator owns all time-varying state: the plant state, the controller's
-squeeze integral and the held torque. At each control instant ``t_k = k·dt`` the
-sensors read the plant (joint encoders; wrench sensors see the wrench under the
-torque held so far), the controller computes ``τ_k``, and the plant integrates the
-exact closed-chain dynamics over ``[t_k, t_k + dt)`` with ``τ_k`` held.
+squeeze integral, the held torque and the sensors' filter states. At each control
+instant ``t_k = k·dt`` the sensors read the plant (joint encoders; wrench sensors see
+the wrench under the torque held so far), the controller computes ``τ_k``, and the
+plant integrates the exact closed-chain dynamics over ``[t_k, t_k + dt)`` with ``τ_k``
+held.
+
+**Sensors** (:class:`SensorModel`, :class:`SensorNoise`; ideal by default). Encoders of
+``encoder_counts`` counts per revolution give ``q_m = round(q / Δ) Δ``, ``Δ = 2π / counts``
+(:func:`quantize`, error at most half a count). Joint velocities come from the velocity
+sensor (the true ``q̇``) or, with ``velocity_cutoff`` f_v, from filtered finite differences
+of the encoder angles: ``u_k = (q_m,k − q_m,k−1) / dt`` (0 at the first instant) through
+the first-order low-pass ``y_k = y_{k−1} + α (u_k − y_{k−1})``, ``α = 1 − exp(−2π f dt)``
+(the pole of ``1 / (1 + s / 2πf)`` mapped exactly, DC gain 1; :func:`low_pass_alpha`,
+transfer functions :func:`low_pass_response`, :func:`velocity_response`). The wrench
+sensors' low-pass (``wrench_cutoff``) is the same filter started at the first sample.
+Gaussian noise (:class:`SensorNoise`) is added to the quantised angle, to the velocity
+estimate and to the wrench before its filter. Both engines run this arithmetic
+(:func:`measure`; the compiled loop's :func:`coopmanip.kernels.loop._measure`).
+
+Each run records, beside the plant's signals, what the laboratory measures: the object
+state the controller estimates from the encoders (``x_o_meas``, ``dx_o_meas``) and the
+squeeze part of the measured wrenches at that pose (``h_oS_meas``), from which
+:func:`measured_arrays` gives the indexes "as a laboratory must" compute them.
 """
 
 from __future__ import annotations
@@ -19,7 +38,8 @@ from coopmanip.forces import object_wrenches, split_wrench
 from coopmanip.model.system import chain_terms, is_analytic_planar
 from coopmanip.plant import Plant, SimulationError
 
-__all__ = ["SensorNoise", "Trajectory", "simulate", "SimulationError"]
+__all__ = ["SensorNoise", "SensorModel", "SensorState", "Trajectory", "simulate", "SimulationError", "quantize",
+           "low_pass_alpha", "low_pass_response", "velocity_response", "measure", "measured_arrays"]
 
 
 @dataclass(frozen=True)
@@ -29,6 +49,89 @@ class SensorNoise:
     q: float = 0.0  # rad, encoders
     dq: float = 0.0  # rad/s, joint-velocity estimate
     h: float = 0.0  # N or N m, wrench sensors
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """Encoder resolution and sensor filters (module docstring); the defaults are ideal sensors."""
+
+    encoder_counts: int = 0  # counts per revolution; 0: the exact angle
+    velocity_cutoff: float | None = None  # Hz: q̇ by filtered finite differences; None: the velocity sensor
+    wrench_cutoff: float | None = None  # Hz: low-pass on the wrench sensors; None: unfiltered
+
+    def __post_init__(self) -> None:
+        if int(self.encoder_counts) != self.encoder_counts or self.encoder_counts < 0:
+            raise ValueError(f"sensors.encoder_counts: must be an integer ≥ 0, got {self.encoder_counts}")
+        for name in ("velocity_cutoff", "wrench_cutoff"):
+            f = getattr(self, name)
+            if f is not None and not (f > 0 and np.isfinite(f)):
+                raise ValueError(f"sensors.{name}: must be a frequency > 0 (Hz), got {f}")
+
+    @property
+    def encoder_step(self) -> float:
+        """Δ = 2π / counts (rad), 0 for the exact angle."""
+        return 2 * np.pi / self.encoder_counts if self.encoder_counts else 0.0
+
+    def coefficients(self, dt: float) -> tuple[float, float, float]:
+        """``(Δ, α_v, α_h)`` at sampling period ``dt``; a filter that is off has α = 0."""
+        a = lambda f: 0.0 if f is None else low_pass_alpha(f, dt)  # noqa: E731
+        return self.encoder_step, a(self.velocity_cutoff), a(self.wrench_cutoff)
+
+
+def quantize(q, step: float):
+    """The encoder reading of angle ``q``: ``round(q / Δ) Δ`` (halves up), ``q`` itself for ``Δ = 0``.
+
+    >>> float(quantize(0.0104, 0.001)), float(quantize(-0.0105, 0.001))
+    (0.01, -0.01)
+    """
+    q = np.asarray(q, dtype=float)
+    return np.floor(q / step + 0.5) * step if step > 0 else q
+
+
+def low_pass_alpha(cutoff: float, dt: float) -> float:
+    """``α = 1 − exp(−2π f_c dt)``: the discrete first-order low-pass ``y_k = y_{k−1} + α (u_k − y_{k−1})``
+    whose pole is that of ``1 / (1 + s / (2π f_c))`` sampled every ``dt`` (DC gain 1)."""
+    return float(-np.expm1(-2 * np.pi * cutoff * dt))
+
+
+def low_pass_response(alpha: float, f, dt: float):
+    """Frequency response of the low-pass at ``f`` (Hz): ``α / (1 − (1 − α) z⁻¹)``, ``z = e^{j2πf dt}``."""
+    zi = np.exp(-2j * np.pi * np.asarray(f, dtype=float) * dt)
+    return alpha / (1 - (1 - alpha) * zi)
+
+
+def velocity_response(alpha: float, f, dt: float):
+    """Response of the velocity estimate to the angle at ``f`` (Hz): ``(1 − z⁻¹)/dt · α/(1 − (1 − α) z⁻¹)``;
+    divided by ``j2πf`` it tends to 1 as ``f → 0`` (an exact differentiator at low frequency)."""
+    zi = np.exp(-2j * np.pi * np.asarray(f, dtype=float) * dt)
+    return (1 - zi) / dt * low_pass_response(alpha, f, dt)
+
+
+@dataclass(frozen=True)
+class SensorState:
+    """The sensors' filter states between two instants (held by the simulator)."""
+
+    q_prev: np.ndarray  # measured angle of the previous instant
+    dq_f: np.ndarray  # velocity filter
+    h_f: np.ndarray  # wrench filter
+
+
+def measure(coefficients, state: SensorState | None, dt: float, q, dq, h, noise=(0.0, 0.0, 0.0)):
+    """One instant of the sensors (module docstring): ``(q_m, q̇_m, h_m, next state)``.
+
+    ``coefficients`` = :meth:`SensorModel.coefficients`; ``state`` ``None`` at the first instant;
+    ``noise`` the Gaussian terms added to the angle, the velocity and the wrench (scalars or arrays).
+    """
+    step, av, ah = coefficients
+    nz_q, nz_dq, nz_h = noise
+    q_m = quantize(q, step) + nz_q
+    first = state is None
+    u = np.zeros_like(q_m) if first else (q_m - state.q_prev) / dt
+    y_v = np.zeros_like(q_m) if first else state.dq_f + av * (u - state.dq_f)
+    dq_m = (y_v if av > 0 else np.asarray(dq, float)) + nz_dq
+    h_raw = np.asarray(h, float) + nz_h
+    y_h = h_raw if first else state.h_f + ah * (h_raw - state.h_f)
+    return q_m, dq_m, (y_h if ah > 0 else h_raw), SensorState(q_m, y_v, y_h)
 
 
 @dataclass(frozen=True)
@@ -47,9 +150,23 @@ class Trajectory:
     h: np.ndarray  # (N, m, n) true wrenches under tau_k
     h_oS: np.ndarray  # (N, n m) true squeeze at the object's COM
     lam: np.ndarray  # (N, k) measured controlled squeeze components seen by the controller
+    x_o_meas: np.ndarray | None = None  # (N, n) object state estimated from the encoders
+    dx_o_meas: np.ndarray | None = None
+    h_oS_meas: np.ndarray | None = None  # (N, n m) squeeze part of the measured wrenches at that pose
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return dict(self.__dict__)
+        return {k: v for k, v in self.__dict__.items() if v is not None}
+
+
+def measured_arrays(arrays) -> dict[str, np.ndarray]:
+    """The arrays a laboratory computes its indexes from: ``x_o``, ``dx_o`` and ``h_oS`` replaced by
+    the measured ones (encoder estimate, measured wrenches); the commanded ``tau`` as recorded."""
+    missing = [k for k in ("x_o_meas", "dx_o_meas", "h_oS_meas") if k not in arrays]
+    if missing:
+        raise ValueError(f"trajectory: no measured signals ({', '.join(missing)}) to compute the indexes from")
+    out = dict(arrays)
+    out.update(x_o=arrays["x_o_meas"], dx_o=arrays["dx_o_meas"], h_oS=arrays["h_oS_meas"])
+    return out
 
 
 ENGINES = ("compiled", "reference")
@@ -61,6 +178,7 @@ def simulate(
     duration: float,
     *,
     sensors: SensorNoise = SensorNoise(),
+    sensor_model: SensorModel = SensorModel(),
     seed: int = 0,
     progress: Callable[[float], None] | None = None,
     engine: str = "compiled",
@@ -70,7 +188,8 @@ def simulate(
     ``engine="compiled"`` (default) runs plant and controller in compiled code
     (:mod:`coopmanip.kernels`); ``"reference"`` runs the numpy modules step by step
     (slow, the readable oracle). Both give the same trajectory to round-off for the
-    same seed. Raises :class:`SimulationError` (naming the time) if the run diverges.
+    same seed. ``sensors`` is the noise, ``sensor_model`` the encoder resolution and filters
+    (module docstring). Raises :class:`SimulationError` (naming the time) if the run diverges.
     """
     dt = controller.dt
     steps = int(round(duration / dt))
@@ -82,10 +201,10 @@ def simulate(
                 "engine='compiled': the compiled kernels model planar analytic arms (coopmanip.model.arm.Arm) "
                 "only; use engine='reference' for URDF arms or spatial systems"
             )
-        return _simulate_compiled(plant, controller, steps, sensors, seed, progress)
+        return _simulate_compiled(plant, controller, steps, sensors, sensor_model, seed, progress)
     if engine != "reference":
         raise ValueError(f"engine: {engine!r} is not one of {ENGINES}")
-    return _simulate_reference(plant, controller, steps, sensors, seed, progress)
+    return _simulate_reference(plant, controller, steps, sensors, sensor_model, seed, progress)
 
 
 def sensor_noise_arrays(sensors: SensorNoise, seed: int, steps: int, n_q: int):
@@ -100,7 +219,7 @@ def sensor_noise_arrays(sensors: SensorNoise, seed: int, steps: int, n_q: int):
     return sensors.q * Z[:, :n_q], sensors.dq * Z[:, n_q: 2 * n_q], sensors.h * Z[:, 2 * n_q:]
 
 
-def _simulate_compiled(plant, controller, steps, sensors, seed, progress) -> Trajectory:
+def _simulate_compiled(plant, controller, steps, sensors, sensor_model, seed, progress) -> Trajectory:
     from coopmanip.kernels.layout import STATUS_TEXT, IndexArrays, Recording
     from coopmanip.kernels.loop import run_lanes
     from coopmanip.kernels.pack import make_horizon, pack_disturbances, pack_sensors, pack_systems
@@ -113,12 +232,13 @@ def _simulate_compiled(plant, controller, steps, sensors, seed, progress) -> Tra
                            rho_bound=np.ones(3), rate_bound=np.ones(3), x0=x0, q0=plant.initial_state(x0).q)
     nc = len(controller.controlled)
     rec = Recording(*(np.zeros((N, 3, 1)) for _ in range(2)), *(np.zeros((N, n_q, 1)) for _ in range(6)),
-                    np.zeros((N, max(nc, 1), 1)))
+                    np.zeros((N, max(nc, 1), 1)), np.zeros((N, 3, 1)), np.zeros((N, 3, 1)), np.zeros((N, n_q, 1)))
     out = IndexArrays(*(np.zeros(1) for _ in range(3)), np.zeros((3, 1)), np.zeros((3, 1)), np.zeros(1),
                       np.zeros(1, np.int64), np.zeros(1, np.int64))
     run_lanes(pack_systems([system]), pack_systems([controller.system]), ctrl,
               pack_disturbances([plant.disturbance], n_q), True,
-              pack_sensors([[sensors.q, sensors.dq, sensors.h]], [seed]), horizon, 1, out, rec)
+              pack_sensors([[sensors.q, sensors.dq, sensors.h]], [seed], sensor_model.coefficients(dt)), horizon, 1,
+              out, rec)
     status, k = int(out.status[0]), int(out.fail_step[0])
     if status != 0:
         raise SimulationError(f"t = {k * dt:.4f} s: {STATUS_TEXT.get(status, 'unknown failure')}; the run diverged")
@@ -129,10 +249,11 @@ def _simulate_compiled(plant, controller, steps, sensors, seed, progress) -> Tra
     arrays = {name: a[..., 0] for name, a in rec._asdict().items()}
     arrays["h"] = arrays["h"].reshape(N, m, 3)
     arrays["lam"] = arrays["lam"][:, :nc]
-    return Trajectory(t=t, x_o_des=x_d, dx_o_des=dx_d, **arrays)
+    meas = {"x_o_meas": arrays.pop("x_m"), "dx_o_meas": arrays.pop("dx_m"), "h_oS_meas": arrays.pop("h_oS_m")}
+    return Trajectory(t=t, x_o_des=x_d, dx_o_des=dx_d, **arrays, **meas)
 
 
-def _simulate_reference(plant, controller, steps, sensors, seed, progress) -> Trajectory:
+def _simulate_reference(plant, controller, steps, sensors, sensor_model, seed, progress) -> Trajectory:
     dt = controller.dt
     system = plant.system
     x0 = controller.task.reference(0.0)[0]
@@ -143,12 +264,16 @@ def _simulate_reference(plant, controller, steps, sensors, seed, progress) -> Tr
     rec = {k: np.zeros((N, n)) for k in ("x_o", "x_o_des", "dx_o", "dx_o_des")}
     rec.update(q=np.zeros((N, n_q)), dq=np.zeros((N, n_q)), tau=np.zeros((N, n_q)), tau_d=np.zeros((N, n_q)))
     rec.update(h=np.zeros((N, m, n)), h_oS=np.zeros((N, n * m)), lam=np.zeros((N, len(integral))))
+    rec.update(x_o_meas=np.zeros((N, n)), dx_o_meas=np.zeros((N, n)), h_oS_meas=np.zeros((N, n * m)))
     tau_held = np.zeros(n_q)
     nz_q, nz_dq, nz_h = sensor_noise_arrays(sensors, seed, steps, n_q)
+    coefficients, sensor_state = sensor_model.coefficients(dt), None
     for k in range(N):
         t = k * dt
         h_prev = plant.outputs(state, tau_held).h
-        q_m, dq_m, h_m = state.q + nz_q[k], state.dq + nz_dq[k], h_prev + nz_h[k].reshape(m, n)
+        q_m, dq_m, h_m, sensor_state = measure(coefficients, sensor_state, dt, state.q, state.dq, h_prev.reshape(-1),
+                                               (nz_q[k], nz_dq[k], nz_h[k]))
+        h_m = h_m.reshape(m, n)
         out = controller.step(Measurement(t, q_m, dq_m, h_m), integral)
         integral = out.integral
         tau_held = out.tau
@@ -160,6 +285,9 @@ def _simulate_reference(plant, controller, steps, sensors, seed, progress) -> Tr
         rec["h"][k] = acc.h
         rec["h_oS"][k] = split_wrench(system, object_wrenches(terms, acc.h))[0]
         rec["lam"][k] = out.lam
+        terms_m = chain_terms(controller.system, out.x_o, out.dx_o, q=q_m)
+        rec["x_o_meas"][k], rec["dx_o_meas"][k] = out.x_o, out.dx_o
+        rec["h_oS_meas"][k] = split_wrench(controller.system, object_wrenches(terms_m, h_m))[0]
         if k < steps:
             state = plant.step(state, tau_held, dt)
         if progress is not None:

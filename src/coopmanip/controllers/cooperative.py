@@ -14,6 +14,7 @@ from typing import Protocol
 
 import numpy as np
 
+from coopmanip.controllers.compensation import FrictionCompensation, compensation_torque
 from coopmanip.forces import (
     SqueezePartition,
     object_wrenches,
@@ -78,6 +79,7 @@ class CooperativeController:
     squeeze: SqueezeLaw | None
     dt: float
     name: str = "controller"
+    compensation: FrictionCompensation | None = None  # friction feedforward (SPEC §6); None: none
     _controlled: tuple[int, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -105,6 +107,15 @@ class CooperativeController:
                 v = np.broadcast_to(np.asarray(getattr(self.squeeze, name), float), (k,)).copy()
                 object.__setattr__(self.squeeze, name, v)
         object.__setattr__(self, "_controlled", controlled)
+        comp = self.compensation
+        if comp is not None:
+            if comp.viscous.size != sys_.n_q:
+                raise SystemError_(f"controller.compensation: {comp.viscous.size} joints, the system has "
+                                   f"n_q = {sys_.n_q}")
+            passive = np.asarray(sys_.passive, bool)  # no actuator, no compensation
+            object.__setattr__(self, "compensation", FrictionCompensation(
+                np.where(passive, 0.0, comp.viscous), np.where(passive, 0.0, comp.coulomb), comp.coulomb_velocity,
+                comp.velocity))
 
     def initial_integral(self) -> np.ndarray:
         return np.zeros(len(self._controlled))
@@ -120,12 +131,18 @@ class CooperativeController:
         sq = self.squeeze
         unc = () if sq is None or sq.partition is None else sq.partition.uncontrolled
         task = self.task
+        fc = self.compensation
+        n_q = self.system.n_q
         return ControllerArrays(
             law=self.law.pack(), x_start=np.array(task.x_start, float), x_end=np.array(task.x_end, float),
             duration=float(task.duration), dt=float(self.dt), squeeze_on=sq is not None,
             controlled=ints(self._controlled), uncontrolled=ints(unc), passive=ints(np.flatnonzero(self.system.passive)),
             squeeze_gain=np.array(() if sq is None else sq.gain, float).reshape(-1),
             squeeze_desired=np.array(() if sq is None else sq.desired, float).reshape(-1),
+            fc_viscous=np.zeros(n_q) if fc is None else fc.viscous.copy(),
+            fc_coulomb=np.zeros(n_q) if fc is None else fc.coulomb.copy(),
+            fc_velocity=0.01 if fc is None else float(fc.coulomb_velocity),
+            fc_measured=fc is not None and fc.velocity == "measured",
         )
 
     def step(self, meas: Measurement, integral: np.ndarray) -> ControlOutput:
@@ -146,4 +163,8 @@ class CooperativeController:
             tau_S, _ = squeeze_torques(sys_, terms, lam_c, self.squeeze.partition)
             tau = tau + tau_S
             integral = integral + self.dt * (self.squeeze.desired - lam)
+        if self.compensation is not None:
+            comp = self.compensation
+            w = meas.dq if comp.velocity == "measured" else terms.B[sys_.n:] @ dx_d
+            tau = tau + compensation_torque(comp, w, sys_.passive)
         return ControlOutput(tau, integral, x_o, dx_o, lam)

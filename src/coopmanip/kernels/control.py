@@ -14,7 +14,8 @@ lane) and the law, task and squeeze constants of
    definite);
 4. the full inverse dynamics at ``θ̈_c = B ẍ_c + Ḃ ẋ_o`` (SPEC §2) and the motion force of
    eq. (6), or the minimum-norm eq. (11) with passive joints;
-5. the squeeze-force integral law (eqs. 13–16), with ``λ_Sn`` from eq. (14).
+5. the squeeze-force integral law (eqs. 13–16), with ``λ_Sn`` from eq. (14);
+6. the friction compensation of :mod:`coopmanip.controllers.compensation` at the active joints.
 """
 
 from __future__ import annotations
@@ -24,7 +25,17 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from coopmanip.kernels.lanes import lane_kernel, lu3, lu3_solve, sincos, solve_small, spd_factor, spd_substitute, wrap
+from coopmanip.kernels.lanes import (
+    lane_kernel,
+    lu3,
+    lu3_solve,
+    sincos,
+    solve_small,
+    spd_factor,
+    spd_substitute,
+    tanh,
+    wrap,
+)
 from coopmanip.kernels.layout import BASIS_PAPER, LAW_COMPUTED_TORQUE, LAW_GAME
 from coopmanip.kernels.plant import ChainWork, chain, chain_work
 
@@ -391,6 +402,23 @@ def _squeeze(ctrl, K, hm, integral, lam, tau):
 
 
 @lane_kernel
+def _friction_compensation(ctrl, K, dqm, tau):
+    """``τ_fc = b̂ w + ĉ tanh(w / v̂_s)`` added to ``tau`` (zero at passive joints, whose b̂ and ĉ are
+    zero and whose torque is zeroed after): ``w`` the measured joint velocity or ``B_q ẋ_o^d``."""
+    nq, L = tau.shape[0], tau.shape[1]
+    ivs = 1.0 / ctrl.fc_velocity
+    d0, d1, d2 = K.ref[1, 0], K.ref[1, 1], K.ref[1, 2]
+    for j in range(nq):
+        b, c = ctrl.fc_viscous[j], ctrl.fc_coulomb[j]
+        if b == 0.0 and c == 0.0:
+            continue
+        i, r = j // 3, j % 3
+        for l in range(L):
+            w = dqm[j, l] if ctrl.fc_measured else K.Bq[i, r, 0, l] * d0 + K.Bq[i, r, 1, l] * d1 + K.Bq[i, r, 2, l] * d2
+            tau[j, l] += b * w + c * tanh(w * ivs)
+
+
+@lane_kernel
 def control(Sn, ctrl, K, t, qm, dqm, hm, integral, tau, lam, bad):
     """One control instant for every lane: measured ``q, q̇, h`` (n_q, L) in, ``tau`` (n_q, L) out.
 
@@ -455,6 +483,7 @@ def control(Sn, ctrl, K, t, qm, dqm, hm, integral, tau, lam, bad):
                                       + K.G[i, r, 2, l] * K.ho[3 * i + 2, l])
     if ctrl.squeeze_on:
         _squeeze(ctrl, K, hm, integral, lam, tau)
+    _friction_compensation(ctrl, K, dqm, tau)
     for p in range(ctrl.passive.shape[0]):
         for l in range(L):
             tau[ctrl.passive[p], l] = 0.0

@@ -66,6 +66,7 @@ class SystemArrays(NamedTuple):
     object_mass: np.ndarray  # (L,)
     object_inertia: np.ndarray  # (L,)
     gravity: np.ndarray  # (2, L) in-plane gravity
+    deadzone: np.ndarray  # (m, 3, L) N m, actuator deadzone: applied = sign(τ) max(|τ| − d, 0)
 
 
 class LawArrays(NamedTuple):
@@ -95,6 +96,10 @@ class ControllerArrays(NamedTuple):
     passive: np.ndarray  # (n_p,) int64, passive joints in the stacked joint vector
     squeeze_gain: np.ndarray  # (n_c,) diagonal of K_i
     squeeze_desired: np.ndarray  # (n_c,) λ^d
+    fc_viscous: np.ndarray  # (n_q,) friction compensation b̂ (zero at passive joints)
+    fc_coulomb: np.ndarray  # (n_q,) ĉ
+    fc_velocity: float  # v̂_s of tanh(w / v̂_s)
+    fc_measured: bool  # w: measured joint velocity (True) or B_q ẋ_o^d (False)
 
 
 class DisturbanceArrays(NamedTuple):
@@ -109,12 +114,16 @@ class DisturbanceArrays(NamedTuple):
 
 
 class SensorArrays(NamedTuple):
-    """Gaussian sensor noise per lane: standard deviations and the counter-based generator's seed."""
+    """Sensors per lane: Gaussian noise (standard deviations, the counter-based generator's seed),
+    encoder resolution and the filters of :class:`coopmanip.simulation.SensorModel`."""
 
     sigma_q: np.ndarray  # (L,) rad, encoders
     sigma_dq: np.ndarray  # (L,) rad/s, joint-velocity estimate
     sigma_h: np.ndarray  # (L,) N or N m, wrench sensors
     seed: np.ndarray  # (L,) int64
+    encoder_step: np.ndarray  # (L,) rad per count (0: continuous angle)
+    velocity_alpha: np.ndarray  # (L,) low-pass coefficient of the finite-difference velocity (0: velocity sensor)
+    wrench_alpha: np.ndarray  # (L,) low-pass coefficient of the wrench sensors (0: unfiltered)
 
 
 class Horizon(NamedTuple):
@@ -129,6 +138,7 @@ class Horizon(NamedTuple):
     rate_bound: np.ndarray  # (3,) ν
     x0: np.ndarray  # (3,) start pose (at rest)
     q0: np.ndarray  # (n_q,) joints at the start pose (elbow branches)
+    measured_indexes: bool  # indexes from the measured signals (as a laboratory must) instead of the plant's
 
 
 class IndexArrays(NamedTuple):
@@ -156,3 +166,6 @@ class Recording(NamedTuple):
     h: np.ndarray  # (N, n_q, L) true wrenches under tau
     h_oS: np.ndarray  # (N, n_q, L) true squeeze at the object's COM
     lam: np.ndarray  # (N, n_c, L) measured controlled squeeze components
+    x_m: np.ndarray  # (N, 3, L) object pose from the encoders (the controller's estimate)
+    dx_m: np.ndarray  # (N, 3, L)
+    h_oS_m: np.ndarray  # (N, n_q, L) squeeze part of the measured wrenches at the measured pose

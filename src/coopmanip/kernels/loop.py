@@ -8,14 +8,18 @@ interact and every lane executes the same instructions, so a campaign sample equ
 single run of the same plant, seed and controller bit for bit.
 
 At each control instant ``t_k = k·dt``: the chain state of the true plant; the wrench
-sensors see the wrench under the torque held so far; encoders and wrench sensors get
-their noise (:func:`coopmanip.kernels.lanes.normal_pair`, keyed by seed, step and
-channel); the controller computes ``τ_k``; the true wrench under ``τ_k`` (same
+sensors see the wrench under the torque held so far; the sensors of
+:class:`coopmanip.simulation.SensorModel` (:func:`_measure`: encoder quantisation, velocity by
+filtered finite differences, wrench low-pass, their states held here) and their noise
+(:func:`coopmanip.kernels.lanes.normal_pair`, keyed by seed, step and channel); the
+controller computes ``τ_k``; the true wrench under ``τ_k`` (same
 factorisation) gives ``h`` and ``ẍ_o`` for the indexes and the first RK4 stage; then RK4
 over ``[t_k, t_k + dt)`` with ``τ_k`` held, ``τ_d`` and friction at every stage.
 
 Indexes follow SPEC §2 with the rules of :mod:`coopmanip.experiments.indexes`: trapezoid
-for ``x̃`` and ``h_oS``, exact zero-order-hold sum for ``τ``. A lane that fails (a grasp
+for ``x̃`` and ``h_oS``, exact zero-order-hold sum for ``τ``; from the plant's signals, or
+(``Horizon.measured_indexes``) from the measured ones: the object state from the encoders
+and the squeeze part of the measured wrenches at that pose. A lane that fails (a grasp
 out of reach, a non-finite state, a joint speed beyond the limit) gets its status and step,
 its indexes stop, and it restarts from the initial state so that it stays finite while
 the rest of its block runs on.
@@ -88,14 +92,77 @@ def _noise(sensors, k, nq, Z):
 @njit(cache=True, error_model="numpy")
 def noise_table(seed, steps, nq):
     """The standard normal sensor noise of one seed: (steps + 1, 3 n_q), rows q, q̇, h of each step."""
-    one = np.ones(1)
-    sensors = SensorArrays(one, one, one, np.full(1, seed, dtype=np.int64))
+    one, zero = np.ones(1), np.zeros(1)
+    sensors = SensorArrays(one, one, one, np.full(1, seed, dtype=np.int64), zero, zero, zero)
     Z = np.zeros((3 * nq, 1))
     out = np.zeros((steps + 1, 3 * nq))
     for k in range(steps + 1):
         _noise(sensors, k, nq, Z)
         out[k] = Z[:, 0]
     return out
+
+
+class SensorWork(NamedTuple):
+    """The sensors' states (lanes last): the loop holds them, not the controller."""
+
+    q_prev: np.ndarray  # (n_q, L) measured q of the previous instant (finite differences)
+    dq_f: np.ndarray  # (n_q, L) velocity filter state
+    h_f: np.ndarray  # (n_q, L) wrench filter state
+    hs: np.ndarray  # (4, L) measured squeeze: mean object wrench, Σ|h_oS| (measured indexes)
+
+
+@lane_kernel
+def _measure(sensors, Sw, k, dt, W, h, Z, alive, qm, dqm, hm):
+    """What the sensors give at step ``k`` (:class:`coopmanip.simulation.SensorModel`, same arithmetic):
+
+    ``q_m = round(q / Δ) Δ + σ_q z`` (Δ = 2π / counts; ``q`` itself without an encoder step);
+    ``q̇_m`` = the low-pass ``y ← y + α_v ((q_m − q_m,prev)/dt − y)`` of the backward difference
+    (0 at the first instant), or the true ``q̇`` without a velocity filter, ``+ σ_q̇ z``;
+    ``h_m`` = the low-pass ``y ← y + α_h (h + σ_h z − y)`` started at the first sample, or the raw
+    noisy wrench. A lane that failed (restarted at rest) starts its filters afresh.
+    """
+    nq, L = qm.shape[0], qm.shape[1]
+    for j in range(nq):
+        for l in range(L):
+            first = k == 0 or not alive[l]
+            step, av, ah = sensors.encoder_step[l], sensors.velocity_alpha[l], sensors.wrench_alpha[l]
+            qt = W.q[j, l]
+            qq = np.floor(qt / step + 0.5) * step if step > 0.0 else qt
+            qv = qq + sensors.sigma_q[l] * Z[j, l]
+            u = 0.0 if first else (qv - Sw.q_prev[j, l]) / dt
+            yv = 0.0 if first else Sw.dq_f[j, l] + av * (u - Sw.dq_f[j, l])
+            Sw.dq_f[j, l] = yv
+            Sw.q_prev[j, l] = qv
+            qm[j, l] = qv
+            dqm[j, l] = (yv if av > 0.0 else W.dq[j, l]) + sensors.sigma_dq[l] * Z[nq + j, l]
+            hr = h[j, l] + sensors.sigma_h[l] * Z[2 * nq + j, l]
+            yh = hr if first else Sw.h_f[j, l] + ah * (hr - Sw.h_f[j, l])
+            Sw.h_f[j, l] = yh
+            hm[j, l] = yh if ah > 0.0 else hr
+
+
+@lane_kernel
+def _measured_squeeze(lever, hm, hs, rec, k, record):
+    """The squeeze part of the measured wrenches at the measured pose (``lever``: the controller's
+    chain), ``Σ|h_oS|`` into ``hs[3]`` and, when recording, ``h_oS`` into ``rec.h_oS_m[k]``."""
+    nq, L = hm.shape[0], hm.shape[1]
+    m = nq // 3
+    for r in range(4):
+        for l in range(L):
+            hs[r, l] = 0.0
+    for i in range(m):
+        for l in range(L):
+            hs[0, l] += hm[3 * i, l] / m
+            hs[1, l] += hm[3 * i + 1, l] / m
+            hs[2, l] += (-lever[i, 1, l] * hm[3 * i, l] + lever[i, 0, l] * hm[3 * i + 1, l] + hm[3 * i + 2, l]) / m
+    for i in range(m):
+        for l in range(L):
+            s0 = hm[3 * i, l] - hs[0, l]
+            s1 = hm[3 * i + 1, l] - hs[1, l]
+            s2 = (-lever[i, 1, l] * hm[3 * i, l] + lever[i, 0, l] * hm[3 * i + 1, l] + hm[3 * i + 2, l]) - hs[2, l]
+            hs[3, l] += abs(s0) + abs(s1) + abs(s2)
+            if record:
+                rec.h_oS_m[k, 3 * i, l], rec.h_oS_m[k, 3 * i + 1, l], rec.h_oS_m[k, 3 * i + 2, l] = s0, s1, s2
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -173,12 +240,15 @@ def run_lanes(St, Sn, ctrl, D, shared, sensors, hz, nv, out, rec):
                  np.zeros((nq, L)), np.zeros((nq, L)), np.zeros((nq, L)), np.zeros((nq, L)), np.zeros((3 * nq, L)),
                  np.zeros((nc, L)), np.zeros((nc, L)), np.zeros((8, 3, L)), np.zeros((4, L)), np.zeros((4, L)),
                  np.zeros((2, 3)), np.ones(L, dtype=np.bool_))
-    _closed_loop(St, Sn, ctrl, D, shared, sensors, hz, nv, out, rec, chain_work(m, L), control_work(m, L, ctrl), T)
+    Sw = SensorWork(np.zeros((nq, L)), np.zeros((nq, L)), np.zeros((nq, L)), np.zeros((4, L)))
+    _closed_loop(St, Sn, ctrl, D, shared, sensors, hz, nv, out, rec, chain_work(m, L), control_work(m, L, ctrl), T,
+                 Sw)
 
 
 @lane_kernel
-def _closed_loop(St, Sn, ctrl, D, shared, sensors, hz, nv, out, rec, W, K, T):
-    """The body of :func:`run_lanes` on preallocated work (``W`` plant, ``K`` controller, ``T`` loop).
+def _closed_loop(St, Sn, ctrl, D, shared, sensors, hz, nv, out, rec, W, K, T, Sw):
+    """The body of :func:`run_lanes` on preallocated work (``W`` plant, ``K`` controller, ``T`` loop,
+    ``Sw`` sensors).
 
     Compiled without the runtime's reference counting (it allocates nothing): every array
     it touches is owned by the caller, and the inlined helpers' tuple arguments would
@@ -214,11 +284,11 @@ def _closed_loop(St, Sn, ctrl, D, shared, sensors, hz, nv, out, rec, W, K, T):
         for j in range(nq):
             for l in range(L):
                 q[j, l] = W.q[j, l]
-                qm[j, l] = W.q[j, l] + sensors.sigma_q[l] * Z[j, l]
-                dqm[j, l] = W.dq[j, l] + sensors.sigma_dq[l] * Z[nq + j, l]
-                hm[j, l] = h[j, l] + sensors.sigma_h[l] * Z[2 * nq + j, l]
+        _measure(sensors, Sw, k, dt, W, h, Z, alive, qm, dqm, hm)
         control(Sn, ctrl, K, t, qm, dqm, hm, integral, tau, lam, cbad)
         _fail(alive, out, cbad, STATUS_UNREACHABLE, k)
+        if record or hz.measured_indexes:
+            _measured_squeeze(K.chain.lever, hm, Sw.hs, rec, k, record)
         # the true wrench under the new torque (same state, same factorisation)
         dynamics_solve(St, W, tau, td, ddx, h)
         # indexes: squeeze part of h at the object's COM, errors (trapezoid), |τ| (zero-order hold)
@@ -240,21 +310,22 @@ def _closed_loop(St, Sn, ctrl, D, shared, sensors, hz, nv, out, rec, W, K, T):
                     rec.h_oS[k, 3 * i, l], rec.h_oS[k, 3 * i + 1, l], rec.h_oS[k, 3 * i + 2, l] = s0, s1, s2
         for j in range(3):
             xd[j], dxd[j] = K.ref[0, j], K.ref[1, j]
+        ex, ev, hsum = (K.x, K.v, Sw.hs[3]) if hz.measured_indexes else (x, v, hs[3])
         for l in range(L):
             if alive[l]:
                 l2 = 0.0
                 for j in range(3):
-                    l2 += (x[j, l] - xd[j]) ** 2 + (v[j, l] - dxd[j]) ** 2
+                    l2 += (ex[j, l] - xd[j]) ** 2 + (ev[j, l] - dxd[j]) ** 2
                     out.rho_ratio[j, l] = max(out.rho_ratio[j, l], abs(x[j, l] - xd[j]) / hz.rho_bound[j])
                     out.rate_ratio[j, l] = max(out.rate_ratio[j, l], abs(v[j, l] - dxd[j]) / hz.rate_bound[j])
                 if k <= hz.r_steps:
                     if k > 0:
                         out.l2_sq[l] += 0.5 * dt * (l2 + prev_l2[l])
-                        out.e_h_oS[l] += 0.5 * dt * (hs[3, l] + prev_hs[l])
+                        out.e_h_oS[l] += 0.5 * dt * (hsum[l] + prev_hs[l])
                     if k < hz.r_steps:
                         for j in range(nq):
                             out.e_tau[l] += abs(tau[j, l]) * dt
-                prev_l2[l], prev_hs[l] = l2, hs[3, l]
+                prev_l2[l], prev_hs[l] = l2, hsum[l]
                 if k == steps:
                     e2 = 0.0
                     for j in range(3):
@@ -264,6 +335,7 @@ def _closed_loop(St, Sn, ctrl, D, shared, sensors, hz, nv, out, rec, W, K, T):
             for l in range(L):
                 for j in range(3):
                     rec.x_o[k, j, l], rec.dx_o[k, j, l] = x[j, l], v[j, l]
+                    rec.x_m[k, j, l], rec.dx_m[k, j, l] = K.x[j, l], K.v[j, l]
                 for j in range(nq):
                     rec.q[k, j, l], rec.dq[k, j, l] = q[j, l], W.dq[j, l]
                     rec.tau[k, j, l], rec.tau_d[k, j, l], rec.h[k, j, l] = tau[j, l], td[j, l], h[j, l]
@@ -351,7 +423,7 @@ def run_blocks(St, Sn, ctrl, D, sensors, hz, nv, out, *, threads: int | None = N
     m = St.base.shape[1]
     nq = 3 * m
     none, noneq = np.zeros((0, 3, 1)), np.zeros((0, nq, 1))
-    rec = Recording(none, none, noneq, noneq, noneq, noneq, noneq, noneq, np.zeros((0, 1, 1)))
+    rec = Recording(none, none, noneq, noneq, noneq, noneq, noneq, noneq, np.zeros((0, 1, 1)), none, none, noneq)
 
     def one(b: int) -> None:
         Db = _block(D, b)

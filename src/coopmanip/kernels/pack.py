@@ -30,7 +30,7 @@ def pack_systems(systems: Sequence[CooperativeSystem]) -> SystemArrays:
     m, L = first.m, len(systems)
     _check_planar_3r(first)
     f = {name: np.zeros((m, 3, L)) for name in ("base", "lengths", "com", "masses", "inertias", "viscous",
-                                                "coulomb", "grasp")}
+                                                "coulomb", "grasp", "deadzone")}
     H = np.zeros((m, 3, 3, L))
     vs = np.zeros((m, L))
     cs = np.zeros((m, 2, L))
@@ -42,7 +42,7 @@ def pack_systems(systems: Sequence[CooperativeSystem]) -> SystemArrays:
         for i, (arm, grasp) in enumerate(zip(system.arms, system.obj.grasps)):
             for name, values in (("base", arm.base), ("lengths", arm.lengths), ("com", arm.com),
                                  ("masses", arm.masses), ("inertias", arm.inertias), ("viscous", arm.viscous),
-                                 ("coulomb", arm.coulomb), ("grasp", grasp)):
+                                 ("coulomb", arm.coulomb), ("grasp", grasp), ("deadzone", arm.deadzone)):
                 f[name][i, :, l] = values
             H[i, :, :, l] = arm.H
             vs[i, l] = arm.coulomb_velocity
@@ -50,7 +50,7 @@ def pack_systems(systems: Sequence[CooperativeSystem]) -> SystemArrays:
         mass[l], inertia[l] = system.obj.mass, system.obj.inertia
         gravity[:, l] = system.gravity
     return SystemArrays(f["base"], f["lengths"], f["com"], f["masses"], f["inertias"], H, f["viscous"], f["coulomb"],
-                        vs, f["grasp"], cs, mass, inertia, gravity)
+                        vs, f["grasp"], cs, mass, inertia, gravity, f["deadzone"])
 
 
 def pack_disturbances(disturbances: Sequence[WindowedSineDisturbance | None], n_q: int) -> DisturbanceArrays:
@@ -72,21 +72,26 @@ def pack_disturbances(disturbances: Sequence[WindowedSineDisturbance | None], n_
     return DisturbanceArrays(a, w, c, s, center, width)
 
 
-def pack_sensors(sigmas, seeds) -> SensorArrays:
-    """``sigmas`` (L, 3): σ_q, σ_dq, σ_h per lane; ``seeds`` (L,) non-negative integers."""
+def pack_sensors(sigmas, seeds, model=(0.0, 0.0, 0.0)) -> SensorArrays:
+    """``sigmas`` (L, 3): σ_q, σ_dq, σ_h per lane; ``seeds`` (L,) non-negative integers; ``model``
+    (3,) or (L, 3): encoder step (rad per count, 0: continuous), the velocity filter's and the
+    wrench filter's low-pass coefficients (0: off), as :meth:`coopmanip.simulation.SensorModel.coefficients`."""
     sigmas = np.asarray(sigmas, dtype=float).reshape(-1, 3)
     seeds = np.asarray(seeds, dtype=np.int64).reshape(-1)
     if np.any(seeds < 0):
         raise ValueError(f"seed: sensor-noise seeds must be ≥ 0, got {int(seeds.min())}")
-    return SensorArrays(np.ascontiguousarray(sigmas[:, 0]), np.ascontiguousarray(sigmas[:, 1]),
-                        np.ascontiguousarray(sigmas[:, 2]), np.ascontiguousarray(seeds))
+    model = np.broadcast_to(np.asarray(model, dtype=float).reshape(-1, 3), (sigmas.shape[0], 3))
+    if np.any(model < 0) or np.any(model[:, 1:] > 1):
+        raise ValueError("sensors: encoder step must be ≥ 0 and filter coefficients in [0, 1]")
+    return SensorArrays(*(np.ascontiguousarray(sigmas[:, k]) for k in range(3)), np.ascontiguousarray(seeds),
+                        *(np.ascontiguousarray(model[:, k]) for k in range(3)))
 
 
 def make_horizon(*, dt: float, steps: int, r_steps: int, substeps: int, max_speed: float, rho_bound, rate_bound,
-                 x0, q0) -> Horizon:
+                 x0, q0, measured_indexes: bool = False) -> Horizon:
     return Horizon(float(dt), int(steps), int(r_steps), int(substeps), float(max_speed),
                    np.asarray(rho_bound, float).copy(), np.asarray(rate_bound, float).copy(),
-                   np.asarray(x0, float).copy(), np.asarray(q0, float).copy())
+                   np.asarray(x0, float).copy(), np.asarray(q0, float).copy(), bool(measured_indexes))
 
 
 def to_blocks(arrays: T, block: int) -> tuple[T, np.ndarray]:

@@ -293,11 +293,19 @@ def dynamics_factor(S, W, bad):
     spd_factor(Sc, 3 * m, bad)
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def actuator(tau, dead):
+    """The torque an actuator with deadzone ``dead`` delivers for ``tau``: ``sign(τ) max(|τ| − d, 0)``
+    (exactly ``tau`` when ``dead`` is 0; :func:`coopmanip.plant.actuator_torque`)."""
+    return np.copysign(max(abs(tau) - dead, 0.0), tau)
+
+
 @lane_kernel
 def dynamics_solve(S, W, tau, td, ddx, h):
-    """``ẍ_o`` and the wrenches ``h`` under ``tau + τ_d`` (+ friction) at the factorised state in ``W``.
+    """``ẍ_o`` and the wrenches ``h`` under the commanded ``tau`` (through each actuator's deadzone)
+    ``+ τ_d`` (+ friction) at the factorised state in ``W``.
 
-    ``f_i = τ + τ_d + τ_f − C q̇ − g``; ``rhs_i = −Φ̇θ̇_i − (J_oi M_o⁻¹ f_o − J_tip M_i⁻¹ f_i)`` with
+    ``f_i = τ_a + τ_d + τ_f − C q̇ − g``; ``rhs_i = −Φ̇θ̇_i − (J_oi M_o⁻¹ f_o − J_tip M_i⁻¹ f_i)`` with
     ``f_o = m_o g``; then ``ẍ_o = M_o⁻¹ (f_o + Σ J_oiᵀ h_i)``.
     """
     m, L = S.base.shape[0], S.base.shape[2]
@@ -305,9 +313,9 @@ def dynamics_solve(S, W, tau, td, ddx, h):
     for i in range(m):
         o = 3 * i
         for l in range(L):
-            f0 = tau[o, l] + td[o, l] + W.friction[i, 0, l] - W.bias[i, 0, l]
-            f1 = tau[o + 1, l] + td[o + 1, l] + W.friction[i, 1, l] - W.bias[i, 1, l]
-            f2 = tau[o + 2, l] + td[o + 2, l] + W.friction[i, 2, l] - W.bias[i, 2, l]
+            f0 = actuator(tau[o, l], S.deadzone[i, 0, l]) + td[o, l] + W.friction[i, 0, l] - W.bias[i, 0, l]
+            f1 = actuator(tau[o + 1, l], S.deadzone[i, 1, l]) + td[o + 1, l] + W.friction[i, 1, l] - W.bias[i, 1, l]
+            f2 = actuator(tau[o + 2, l], S.deadzone[i, 2, l]) + td[o + 2, l] + W.friction[i, 2, l] - W.bias[i, 2, l]
             a0 = W.Minv[i, 0, 0, l] * f0 + W.Minv[i, 0, 1, l] * f1 + W.Minv[i, 0, 2, l] * f2
             a1 = W.Minv[i, 1, 0, l] * f0 + W.Minv[i, 1, 1, l] * f1 + W.Minv[i, 1, 2, l] * f2
             a2 = W.Minv[i, 2, 0, l] * f0 + W.Minv[i, 2, 1, l] * f1 + W.Minv[i, 2, 2, l] * f2

@@ -57,7 +57,9 @@ class Arm:
     ``lengths`` (m), ``masses`` (kg), ``com`` (joint → COM distance along the
     link, m), ``inertias`` (about the COM, kg m²). Per joint: ``viscous`` (N m s),
     ``coulomb`` (N m) friction and ``passive`` flags. Joint friction torque is
-    ``−(viscous·q̇ + coulomb·tanh(q̇ / coulomb_velocity))`` (SPEC §4).
+    ``−(viscous·q̇ + coulomb·tanh(q̇ / coulomb_velocity))`` (SPEC §4). ``deadzone`` (N m,
+    per joint, default 0): the actuator delivers ``sign(τ) max(|τ| − deadzone, 0)`` of a
+    commanded ``τ`` (:func:`coopmanip.plant.actuator_torque`).
     """
 
     lengths: tuple[float, ...]
@@ -69,6 +71,7 @@ class Arm:
     viscous: tuple[float, ...] = ()
     coulomb: tuple[float, ...] = ()
     coulomb_velocity: float = 0.01
+    deadzone: tuple[float, ...] = ()
     H: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -83,6 +86,7 @@ class Arm:
         set_("passive", tuple(bool(p) for p in np.ravel(self.passive)) if np.size(self.passive) else (False,) * n)
         set_("viscous", _as_tuple(self.viscous, "viscous", n) if np.size(self.viscous) else (0.0,) * n)
         set_("coulomb", _as_tuple(self.coulomb, "coulomb", n) if np.size(self.coulomb) else (0.0,) * n)
+        set_("deadzone", _as_tuple(self.deadzone, "deadzone", n) if np.size(self.deadzone) else (0.0,) * n)
         if len(self.passive) != n:
             raise ValueError(f"passive: expected {n} flags, got {len(self.passive)}")
         if min(self.lengths) <= 0:
@@ -91,6 +95,8 @@ class Arm:
             raise ValueError("masses and inertias must be ≥ 0")
         if min(self.viscous) < 0 or min(self.coulomb) < 0:
             raise ValueError("friction coefficients must be ≥ 0")
+        if min(self.deadzone) < 0:
+            raise ValueError(f"deadzone: must be ≥ 0, got {self.deadzone}")
         if not self.coulomb_velocity > 0:
             raise ValueError(f"coulomb_velocity: must be > 0, got {self.coulomb_velocity}")
         set_("H", _lever_products(self))
