@@ -147,7 +147,8 @@ def test_compare_prints_one_table(capsys):
     assert main(["compare", "uarm2-full-game", "uarm2-full-computed-torque", *SHORT, "-q"]) == 0
     out = capsys.readouterr().out.splitlines()
     assert out[0].split()[:2] == ["scenario", "controller"]
-    assert [ln.split()[0] for ln in out[2:]] == ["uarm2-full-game", "uarm2-full-computed-torque"]
+    assert [ln.split()[0] for ln in out[2:4]] == ["uarm2-full-game", "uarm2-full-computed-torque"]
+    assert out[4].startswith("game theory: with scalar R, gamma drops out of the loop")  # SPEC §6
 
 
 def test_reproduce_quick_writes_the_report_and_every_case(tmp_path, capsys):

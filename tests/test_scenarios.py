@@ -12,7 +12,13 @@ from coopmanip.experiments.build import (
     nominal_system,
     plant_system,
 )
-from coopmanip.experiments.calibration import CalibrationError, calibrate_friction, torque_index_at, with_friction
+from coopmanip.experiments.calibration import (
+    CalibrationError,
+    calibrate_friction,
+    calibration_toml,
+    run_with_friction,
+    with_friction,
+)
 from coopmanip.experiments.registry import list_scenarios
 from coopmanip.experiments.run import run_scenario
 from coopmanip.experiments.scenario import (
@@ -249,40 +255,69 @@ def test_parse_scenario_fills_the_name_only_when_loaded_from_a_file():
 # --- calibration (short horizon: the procedure, not the fitted value) ------------------------
 
 
-def test_calibration_recovers_a_known_friction_level_on_a_short_horizon():
-    sc = load_scenario("uarm2-full-game", ["simulation.duration=1.0"])  # E[τ] rises with c here
-    target = torque_index_at(sc, 0.02)
+def _targets(sc, compensated, residual):
+    ix = run_with_friction(sc, compensated, residual).indexes
+    return {"L2_x": ix.L2_x, "E_tau": ix.E_tau}
+
+
+def test_calibration_recovers_known_levels_from_a_target_the_model_produced():
+    """Fit recovery: targets made by the model itself at known (ĉ, r) give back ĉ and r."""
+    sc = load_scenario("uarm2-full-game", ["simulation.duration=1.0"])
+    truth = (0.03, 0.008)
+    targets = _targets(sc, *truth)
     # 1 s is too short to judge stalling against the whole path, hence min_path_fraction=0.
-    fit = calibrate_friction(scenario=sc, target=target, upper=0.01, xtol=1e-9, min_path_fraction=0.0)
-    assert fit.E_tau == pytest.approx(target, rel=1e-6)
-    assert fit.coulomb == pytest.approx(0.02, rel=1e-3)
-    assert fit.viscous == pytest.approx(fit.coulomb)  # the fixed ratio
-    assert "calibrated by coopmanip.experiments.calibration on" in fit.comment()
-    assert len(fit.evaluations) >= 3 and fit.duration == 1.0
+    fit = calibrate_friction(scenario=sc, targets=targets, upper=0.01, xtol=1e-10, min_path_fraction=0.0)
+    assert fit.compensated_coulomb == pytest.approx(truth[0], rel=1e-4)
+    assert fit.residual_coulomb == pytest.approx(truth[1], rel=1e-4)
+    assert fit.L2_x == pytest.approx(targets["L2_x"], rel=1e-6) and fit.E_tau == pytest.approx(targets["E_tau"], rel=1e-6)
+    assert len(fit.evaluations) >= 4 and fit.duration == 1.0
+    text = calibration_toml(fit)
+    assert "fitted by coopmanip calibrate on" in text and 'fitted = ["L2_x", "E_tau"]' in text
+
+
+def test_the_two_levels_are_nearly_separable():
+    """SPEC §6: the residual sets the tracking error, the compensated level the torque. Elasticities
+    (d ln index / d ln level, by a 10 % step) over the full 5 s near the calibrated levels."""
+    sc = load_scenario("uarm2-full-game")
+    c, r = 0.036, 0.011  # near the bundled fit; the property, not the values, is tested
+    base = run_with_friction(sc, c, r).indexes
+    more_c, more_r = run_with_friction(sc, 1.1 * c, r).indexes, run_with_friction(sc, c, 1.1 * r).indexes
+    el = lambda a, b: np.log(a / b) / np.log(1.1)  # noqa: E731
+    assert abs(el(more_c.L2_x, base.L2_x)) < el(more_r.L2_x, base.L2_x) / 5
+    assert 0 < el(more_r.E_tau, base.E_tau) < el(more_c.E_tau, base.E_tau) / 3
 
 
 def test_calibration_refuses_a_fit_that_stalls_the_robot():
     sc = load_scenario("uarm2-full-game", ["simulation.duration=1.0"])
-    target = torque_index_at(sc, 0.02)  # the object lags: about a quarter of the way after 1 s
+    targets = _targets(sc, 0.03, 0.05)  # a large residual: the object lags far behind after 1 s
     with pytest.raises(CalibrationError, match="stalls"):
-        calibrate_friction(scenario=sc, target=target, upper=0.01, xtol=1e-6, min_path_fraction=0.9)
+        calibrate_friction(scenario=sc, targets=targets, upper=0.01, xtol=1e-6, min_path_fraction=0.9)
 
 
-def test_calibration_fits_the_tracking_index_too():
+def test_calibration_refuses_a_tracking_target_below_the_floor():
     sc = load_scenario("uarm2-full-game", ["simulation.duration=1.0"])
-    target = run_scenario(with_friction(sc, 0.01)).indexes.L2_x
-    fit = calibrate_friction(scenario=sc, index="L2_x", target=target, upper=0.005, xtol=1e-9, min_path_fraction=0.0)
-    assert fit.coulomb == pytest.approx(0.01, rel=1e-3) and fit.index == "L2_x"
+    with pytest.raises(CalibrationError, match="no residual friction already reaches"):
+        calibrate_friction(scenario=sc, targets={"L2_x": 1e-9, "E_tau": 0.1}, min_path_fraction=0.0)
+
+
+def test_with_friction_sets_plant_and_compensation():
+    sc = with_friction(load_scenario("uarm2-under-game"), 0.03, 0.01)
+    truth = plant_system(sc)
+    assert all(a.coulomb == (pytest.approx(0.04),) * 3 for a in truth.arms)
+    assert sc.compensation.coulomb == 0.03 and sc.compensation.enabled
 
 
 def test_default_friction_is_the_recorded_calibration():
-    # The plant defaults must still reproduce the fit they were calibrated to (FRICTION_CALIBRATION):
-    # one full-length run of the reference case.
-    from coopmanip.experiments.scenario import FRICTION_CALIBRATION
+    # The defaults must still reproduce the fit they were calibrated to (calibration.toml): one
+    # full-length run of the reference case gives both fitted numbers.
+    from coopmanip.experiments.scenario import DEFAULT_COMPENSATION_COULOMB, FRICTION_CALIBRATION
 
-    assert FRICTION_CALIBRATION["coulomb"] == DEFAULT_COULOMB
-    r = run_scenario(load_scenario(FRICTION_CALIBRATION["scenario"]))
-    assert getattr(r.indexes, FRICTION_CALIBRATION["index"]) == pytest.approx(FRICTION_CALIBRATION["target"], rel=1e-3)
+    cal = FRICTION_CALIBRATION
+    assert DEFAULT_COMPENSATION_COULOMB == cal["compensated_coulomb"]
+    assert DEFAULT_COULOMB == cal["compensated_coulomb"] + cal["residual_coulomb"]
+    r = run_scenario(load_scenario(cal["scenario"]))
+    for index in cal["fitted"]:
+        assert getattr(r.indexes, index) == pytest.approx(cal["targets"][index], rel=1e-3)
 
 
 def test_lpv_evaluation_time_is_configuration():

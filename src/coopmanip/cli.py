@@ -210,17 +210,30 @@ def _cmd_reproduce(args) -> int:
 
 
 def _cmd_calibrate(args) -> int:
-    from coopmanip.experiments.calibration import REFERENCE_SCENARIO, REFERENCE_TARGETS, calibrate_friction
+    from coopmanip.experiments.calibration import (
+        REFERENCE_SCENARIO,
+        REFERENCE_TARGETS,
+        calibrate_friction,
+        calibration_toml,
+    )
+    from coopmanip.experiments.scenario import CALIBRATION_FILE
+    from coopmanip.files import write_bytes_atomic
     from coopmanip.io.text import calibration_text
 
-    label = {"E_tau": "E[tau]", "L2_x": "L2[x~]"}[args.index]
-    target = REFERENCE_TARGETS[args.index] if args.target is None else args.target
+    targets = {"L2_x": REFERENCE_TARGETS["L2_x"] if args.l2 is None else args.l2,
+               "E_tau": REFERENCE_TARGETS["E_tau"] if args.e_tau is None else args.e_tau}
 
-    def show(c: float, value: float) -> None:
-        _status(f"  coulomb = {c:.6g} N m -> {label} = {value:.6g}", args.quiet)
+    def show(c: float, r: float, l2: float, e: float) -> None:
+        _status(f"  compensated {c:.6g} N m, residual {r:.6g} N m -> L2[x~] = {l2:.6g}, E[tau] = {e:.6g}", args.quiet)
 
-    _status(f"calibrating joint friction on {REFERENCE_SCENARIO} against {label} = {target:g}", args.quiet)
-    print(calibration_text(calibrate_friction(index=args.index, target=target, overrides=args.set, on_evaluation=show)))
+    _status(f"calibrating friction on {REFERENCE_SCENARIO} against L2[x~] = {targets['L2_x']:g} and "
+            f"E[tau] = {targets['E_tau']:g} N m s", args.quiet)
+    result = calibrate_friction(targets=targets, overrides=args.set, on_evaluation=show)
+    print(calibration_text(result))
+    if args.write:
+        path = Path(args.write) if args.write != "bundled" else CALIBRATION_FILE
+        write_bytes_atomic(path, calibration_toml(result).encode("utf-8"))
+        print(f"wrote {path}")
     return EXIT_OK
 
 
@@ -295,15 +308,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-figures", action="store_true", help="skip all figures")
     quiet(p)
 
-    p = add("calibrate", "fit the plant's joint friction to the reference case (prints, writes nothing)",
+    p = add("calibrate", "fit the rig's friction (compensated level, residual) to two numbers of the reference case",
             _cmd_calibrate,
-            "Fit the Coulomb friction level (viscous tied to it) so that uarm2-full-game gives one of its Table II "
-            "indexes over full runs, by Brent's method: L2[x~] = 0.01158 (--index L2_x, the bundled default's fit) "
-            "or E[tau] = 1.1200 N m s (--index E_tau). A fit that stalls the robot (the object covers under half its "
-            "path) is refused: with the bundled model the E[tau] fit does. The result is the one fitted number of a "
-            "reproduction.")
-    p.add_argument("--index", choices=("E_tau", "L2_x"), default="L2_x", help="index to fit (default L2_x)")
-    p.add_argument("--target", type=float, default=None, help="value to reach (default: the paper's)")
+            "Fit two parameters, the compensated friction level (the controller's estimate, fed forward at every "
+            "active joint) and the residual (the plant's friction beyond the estimate), so that uarm2-full-game "
+            "gives its Table II numbers L2[x~] = 0.01158 and E[tau] = 1.1200 N m s over full runs (nested root "
+            "finds by Brent's method). A fit that stalls the robot (the object covers under half its path) is "
+            "refused. Only these two numbers are fitted; every other number of a reproduction is a prediction. "
+            "--write records the fit as the bundled scenarios' defaults (calibration.toml, with a header naming "
+            "the fit).")
+    p.add_argument("--l2", type=float, default=None, metavar="VALUE", help="target L2[x~] (default: the paper's)")
+    p.add_argument("--e-tau", type=float, default=None, metavar="VALUE",
+                   help="target E[tau] in N m s (default: the paper's)")
+    p.add_argument("--write", nargs="?", const="bundled", default=None, metavar="PATH",
+                   help="write the fit as calibration.toml (default: the bundled one the scenarios read)")
     overrides(p)
     quiet(p)
 

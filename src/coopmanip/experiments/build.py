@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from coopmanip.controllers.compensation import FrictionCompensation
 from coopmanip.controllers.cooperative import CooperativeController, SqueezeLaw
 from coopmanip.experiments.scenario import Scenario, ScenarioError
 from coopmanip.experiments.synthesis import SynthesisRecord, synthesize
@@ -31,6 +32,7 @@ from coopmanip.model.system import CooperativeSystem, RigidObject, joint_state
 from coopmanip.model.uarm2 import uarm2_system
 from coopmanip.plant import Plant
 from coopmanip.presets import paper_disturbance
+from coopmanip.simulation import SensorModel
 from coopmanip.task import QuinticTask
 
 __all__ = [
@@ -44,6 +46,8 @@ __all__ = [
     "check_task_path",
     "build_disturbance",
     "build_controller",
+    "build_compensation",
+    "build_sensor_model",
     "build_design",
     "build_experiment",
 ]
@@ -90,10 +94,17 @@ def _per_joint(value, n_q: int) -> np.ndarray:
 
 
 def plant_system(scenario: Scenario, nominal: CooperativeSystem | None = None) -> CooperativeSystem:
-    """The truth the plant integrates: nominal geometry, scaled inertia, joint friction."""
+    """The truth the plant integrates: nominal geometry, scaled inertia, joint friction (the passive
+    joints' own where ``[plant]`` sets it), actuator deadzones."""
     nominal = nominal or nominal_system(scenario)
     p = scenario.plant
     viscous, coulomb = _per_joint(p.viscous, nominal.n_q), _per_joint(p.coulomb, nominal.n_q)
+    deadzone = _per_joint(p.deadzone, nominal.n_q)
+    passive = nominal.passive
+    if p.passive_viscous is not None:
+        viscous[passive] = p.passive_viscous
+    if p.passive_coulomb is not None:
+        coulomb[passive] = p.passive_coulomb
     arms = tuple(
         dataclasses.replace(
             a,
@@ -102,6 +113,7 @@ def plant_system(scenario: Scenario, nominal: CooperativeSystem | None = None) -
             viscous=tuple(viscous[sl]),
             coulomb=tuple(coulomb[sl]),
             coulomb_velocity=p.coulomb_velocity,
+            deadzone=tuple(deadzone[sl]),
         )
         for a, sl in zip(nominal.arms, nominal.slices)
     )
@@ -177,16 +189,34 @@ def build_disturbance(scenario: Scenario, system: CooperativeSystem):
 # --- controller and the build sequence ------------------------------------------------------
 
 
+def build_compensation(scenario: Scenario, nominal: CooperativeSystem) -> FrictionCompensation | None:
+    """The controller's friction feedforward of ``[compensation]`` (``None`` when disabled)."""
+    c = scenario.compensation
+    if not c.enabled:
+        return None
+    return FrictionCompensation.for_joints(nominal.n_q, viscous=c.viscous, coulomb=c.coulomb,
+                                           coulomb_velocity=c.coulomb_velocity, velocity=c.velocity)
+
+
 def build_controller(
     scenario: Scenario, nominal: CooperativeSystem, task: QuinticTask, synthesis: SynthesisRecord
 ) -> CooperativeController:
-    """The sampled cooperative controller: the designed position law + optional squeeze law."""
+    """The sampled cooperative controller: the designed position law + optional squeeze law + the
+    friction compensation."""
     law = synthesis.law()
     sq = scenario.squeeze
     squeeze = SqueezeLaw(np.asarray(sq.gain, float), np.asarray(sq.desired, float)) if sq.enabled else None
     return CooperativeController(
-        system=nominal, task=task, law=law, squeeze=squeeze, dt=scenario.simulation.dt, name=scenario.name or "run"
+        system=nominal, task=task, law=law, squeeze=squeeze, dt=scenario.simulation.dt, name=scenario.name or "run",
+        compensation=build_compensation(scenario, nominal),
     )
+
+
+def build_sensor_model(scenario: Scenario) -> SensorModel:
+    """Encoder resolution and sensor filters of ``[sensors]``."""
+    s = scenario.sensors
+    return SensorModel(encoder_counts=s.encoder_counts or 0, velocity_cutoff=s.velocity_filter,
+                       wrench_cutoff=s.wrench_filter)
 
 
 @dataclass(frozen=True)

@@ -6,10 +6,12 @@ control off; hybrid position/force control). For the runs without squeeze contro
 the paper gives only E[h_oS] and says L2[x̃] and E[τ] are "close to the values of
 Table III"; those two are therefore the Table III values, marked approximate.
 
-Each finding is a function of a ``{case: IndexValues}`` mapping, so the same test
-is applied to our runs and to the paper's own numbers, and nothing is hard-coded
-as holding. The criteria (what "about three-fold" or "~70 % more" is taken to
-mean) are stated in each finding's ``criterion``.
+Each finding is a set of numerical relations on a ``{case: IndexValues}`` mapping,
+so the same test is applied to our runs and to the paper's own numbers, and nothing
+is hard-coded as holding. The criteria (what "about three-fold" or "~70 % more" is
+taken to mean) are stated in each finding's ``criterion``. On our runs a relation that
+uses a fitted number (:data:`FITTED_NUMBERS`) does not count: no finding is decided
+by a number that was fitted.
 """
 
 from __future__ import annotations
@@ -72,12 +74,30 @@ PAPER_CASES: dict[str, PaperCase] = {
 PAPER_CASE_NAMES = tuple(PAPER_CASES)
 
 
+#: The numbers a calibration fits (SPEC §1, §6): the reference case's L2[x̃] and E[τ] (Table II).
+FITTED_NUMBERS = frozenset({("uarm2-full-game", "L2_x"), ("uarm2-full-game", "E_tau")})
+#: The reported numbers a reproduction predicts (the target of SPEC §6): every case's three indexes
+#: except the reference case's, the four "≈ Table III" ones included (18 numbers).
+PREDICTED_NUMBERS = tuple((name, index) for name in PAPER_CASE_NAMES if name != "uarm2-full-game"
+                          for index in ("L2_x", "E_tau", "E_h_oS"))
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """One numerical relation a finding rests on, and the numbers it uses."""
+
+    text: str  # the relation with its numbers
+    holds: bool
+    uses: frozenset[tuple[str, str]]  # (case, index)
+
+
 @dataclass(frozen=True)
 class FindingResult:
     """The outcome of one finding on one set of numbers."""
 
-    holds: bool | None  # None: not evaluated (a case is missing)
+    holds: bool | None  # None: not evaluated (a case is missing, or every relation uses a fitted number)
     detail: str  # the numbers behind it
+    excluded: tuple[str, ...] = ()  # relations left out of the verdict: they use a fitted number
 
 
 @dataclass(frozen=True)
@@ -86,69 +106,75 @@ class Finding:
     statement: str  # as the paper (SPEC §3) puts it
     criterion: str  # how we decide it from the numbers
     needs: tuple[str, ...]
-    test: Callable[[Mapping[str, IndexValues]], FindingResult] = field(repr=False)
+    test: Callable[[Mapping[str, IndexValues]], list[Comparison]] = field(repr=False)
 
-    def evaluate(self, values: Mapping[str, IndexValues]) -> FindingResult:
+    def evaluate(self, values: Mapping[str, IndexValues], fitted: frozenset = frozenset()) -> FindingResult:
+        """The verdict from the relations that use no ``fitted`` number (``(case, index)`` pairs):
+        a finding is never decided by a number that was fitted."""
         missing = [n for n in self.needs if n not in values]
         if missing:
             return FindingResult(None, f"not evaluated: no result for {', '.join(missing)}")
-        return self.test(values)
+        comparisons = self.test(values)
+        kept = [c for c in comparisons if not (c.uses & fitted)]
+        excluded = tuple(c.text for c in comparisons if c.uses & fitted)
+        detail = "; ".join(c.text + ("" if c in kept else " [uses a fitted number: not counted]")
+                           for c in comparisons)
+        holds = all(c.holds for c in kept) if kept else None
+        return FindingResult(holds, detail, excluded)
 
 
 def _pct(x: float) -> str:
     return f"{100 * x:+.0f} %"
 
 
+def _less(v, idx: str, a: str, b: str, label: str) -> Comparison:
+    x, y = getattr(v[a], idx), getattr(v[b], idx)
+    return Comparison(f"{label} {x:.4g} {'<' if x < y else '≥'} {y:.4g}", x < y, frozenset({(a, idx), (b, idx)}))
+
+
 def _game_tracks_best(v):
-    full = v["uarm2-full-game"].L2_x < v["uarm2-full-lpv"].L2_x
-    under_rivals = ("uarm2-under-lpv", "uarm2-under-hybrid")
-    under = all(v["uarm2-under-game"].L2_x < v[r].L2_x for r in under_rivals)
-    detail = (f"fully actuated: game {v['uarm2-full-game'].L2_x:.4g} vs LPV {v['uarm2-full-lpv'].L2_x:.4g}; "
-              f"underactuated: game {v['uarm2-under-game'].L2_x:.4g} vs LPV {v['uarm2-under-lpv'].L2_x:.4g}, "
-              f"hybrid {v['uarm2-under-hybrid'].L2_x:.4g}")
-    return FindingResult(full and under, detail)
+    return [_less(v, "L2_x", "uarm2-full-game", "uarm2-full-lpv", "fully actuated: game vs LPV"),
+            _less(v, "L2_x", "uarm2-under-game", "uarm2-under-lpv", "underactuated: game vs LPV"),
+            _less(v, "L2_x", "uarm2-under-game", "uarm2-under-hybrid", "underactuated: game vs hybrid")]
 
 
 def _lpv_least_torque(v):
-    full = v["uarm2-full-lpv"].E_tau < v["uarm2-full-game"].E_tau
-    under = all(v["uarm2-under-lpv"].E_tau < v[r].E_tau for r in ("uarm2-under-game", "uarm2-under-hybrid"))
-    detail = (f"fully actuated: LPV {v['uarm2-full-lpv'].E_tau:.4g} vs game {v['uarm2-full-game'].E_tau:.4g}; "
-              f"underactuated: LPV {v['uarm2-under-lpv'].E_tau:.4g} vs game {v['uarm2-under-game'].E_tau:.4g}, "
-              f"hybrid {v['uarm2-under-hybrid'].E_tau:.4g} (N m s)")
-    return FindingResult(full and under, detail)
+    return [_less(v, "E_tau", "uarm2-full-lpv", "uarm2-full-game", "fully actuated: LPV vs game"),
+            _less(v, "E_tau", "uarm2-under-lpv", "uarm2-under-game", "underactuated: LPV vs game"),
+            _less(v, "E_tau", "uarm2-under-lpv", "uarm2-under-hybrid", "underactuated: LPV vs hybrid")]
 
 
 def _squeeze_cuts(v):
+    names = ("uarm2-under-lpv", "uarm2-under-lpv-nosqueeze", "uarm2-under-game", "uarm2-under-game-nosqueeze")
     r_lpv = v["uarm2-under-lpv-nosqueeze"].E_h_oS / v["uarm2-under-lpv"].E_h_oS
     r_game = v["uarm2-under-game-nosqueeze"].E_h_oS / v["uarm2-under-game"].E_h_oS
     mean = 0.5 * (r_lpv + r_game)
     holds = r_lpv > 1 and r_game > 1 and 2.0 <= mean <= 4.5
-    return FindingResult(holds, f"E[h_oS] off/on: LPV {r_lpv:.2f}×, game {r_game:.2f}×, mean {mean:.2f}×")
+    return [Comparison(f"E[h_oS] off/on: LPV {r_lpv:.2f}×, game {r_game:.2f}×, mean {mean:.2f}×", holds,
+                       frozenset((n, "E_h_oS") for n in names))]
 
 
 def _hybrid_costs_more(v):
     hinf = ("uarm2-under-lpv", "uarm2-under-game")
-    tau_ref = sum(v[n].E_tau for n in hinf) / 2
-    sq_ref = sum(v[n].E_h_oS for n in hinf) / 2
-    d_tau = v["uarm2-under-hybrid"].E_tau / tau_ref - 1
-    d_sq = v["uarm2-under-hybrid"].E_h_oS / sq_ref - 1
-    holds = 0.35 <= d_tau <= 1.40 and 0.20 <= d_sq <= 0.80
-    return FindingResult(holds, f"hybrid vs mean of the underactuated H∞ runs: E[τ] {_pct(d_tau)}, "
-                                f"E[h_oS] {_pct(d_sq)}")
+    out = []
+    for idx, label, lo, hi in (("E_tau", "E[τ]", 0.35, 1.40), ("E_h_oS", "E[h_oS]", 0.20, 0.80)):
+        ref = sum(getattr(v[n], idx) for n in hinf) / 2
+        d = getattr(v["uarm2-under-hybrid"], idx) / ref - 1
+        out.append(Comparison(f"hybrid vs mean of the underactuated H∞ runs: {label} {_pct(d)}", lo <= d <= hi,
+                              frozenset({("uarm2-under-hybrid", idx), *((n, idx) for n in hinf)})))
+    return out
 
 
 def _under_like_full(v):
-    ratios = {
-        f"{ctrl} {idx}": getattr(v[f"uarm2-under-{ctrl}"], idx) / getattr(v[f"uarm2-full-{ctrl}"], idx)
-        for ctrl in ("lpv", "game")
-        for idx in ("L2_x", "E_tau")
-    }
-    holds = all(2 / 3 <= r <= 1.5 for r in ratios.values())
     names = {"L2_x": "L2", "E_tau": "E[τ]"}
-    detail = "underactuated/fully actuated: " + ", ".join(
-        f"{k.split()[0]} {names[k.split()[1]]} {r:.2f}" for k, r in ratios.items()
-    )
-    return FindingResult(holds, detail)
+    out = []
+    for ctrl in ("lpv", "game"):
+        for idx in ("L2_x", "E_tau"):
+            under, full = f"uarm2-under-{ctrl}", f"uarm2-full-{ctrl}"
+            r = getattr(v[under], idx) / getattr(v[full], idx)
+            out.append(Comparison(f"underactuated/fully actuated {ctrl} {names[idx]} {r:.2f}", 2 / 3 <= r <= 1.5,
+                                  frozenset({(under, idx), (full, idx)})))
+    return out
 
 
 FINDINGS: tuple[Finding, ...] = (
@@ -174,9 +200,24 @@ FINDINGS: tuple[Finding, ...] = (
 )
 
 
-def evaluate_findings(values: Mapping[str, IndexValues]) -> dict[str, FindingResult]:
-    """Every finding on one set of numbers (``{case name: IndexValues}``)."""
-    return {f.key: f.evaluate(values) for f in FINDINGS}
+def evaluate_findings(values: Mapping[str, IndexValues], fitted: frozenset = frozenset()) -> dict[str, FindingResult]:
+    """Every finding on one set of numbers (``{case name: IndexValues}``); relations that use a
+    ``fitted`` number do not count (:meth:`Finding.evaluate`)."""
+    return {f.key: f.evaluate(values, fitted) for f in FINDINGS}
+
+
+def within_factor(values: Mapping[str, IndexValues], numbers=PREDICTED_NUMBERS, factor: float = 2.0):
+    """``(count, total, misses)``: how many of ``numbers`` (``(case, index)``) are within ``factor`` of the
+    paper's, and the ``(case, index, ratio)`` of those that are not (a missing case counts as a miss)."""
+    misses = []
+    for name, idx in numbers:
+        if name not in values:
+            misses.append((name, idx, None))
+            continue
+        r = getattr(values[name], idx) / getattr(PAPER_CASES[name].values, idx)
+        if not 1 / factor <= r <= factor:
+            misses.append((name, idx, r))
+    return len(numbers) - len(misses), len(numbers), misses
 
 
 def paper_values() -> dict[str, IndexValues]:
@@ -184,4 +225,4 @@ def paper_values() -> dict[str, IndexValues]:
     return {name: case.values for name, case in PAPER_CASES.items()}
 
 
-__all__ += ["paper_values"]
+__all__ += ["paper_values", "Comparison", "FITTED_NUMBERS", "PREDICTED_NUMBERS", "within_factor"]

@@ -18,12 +18,12 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 import coopmanip
-from coopmanip.experiments.build import Experiment, PathCheck, build_experiment
+from coopmanip.experiments.build import Experiment, PathCheck, build_experiment, build_sensor_model
 from coopmanip.experiments.indexes import Indexes, performance_indexes
 from coopmanip.experiments.scenario import Scenario
 from coopmanip.experiments.synthesis import SynthesisRecord, lpv_bounds
 from coopmanip.model.system import CooperativeSystem
-from coopmanip.simulation import SensorNoise, Trajectory, simulate
+from coopmanip.simulation import SensorNoise, Trajectory, measured_arrays, simulate
 
 __all__ = ["RunResult", "run_scenario", "run_experiment", "lpv_validity", "software_versions"]
 
@@ -96,10 +96,11 @@ def run_experiment(experiment: Experiment, *, progress: Callable[[float], None] 
     sc = experiment.scenario
     start = time.perf_counter()
     sensors = SensorNoise(q=sc.sensors.q, dq=sc.sensors.dq, h=sc.sensors.h)
-    traj = simulate(experiment.plant, experiment.controller, sc.duration, sensors=sensors, seed=sc.seed,
-                    progress=progress)
+    traj = simulate(experiment.plant, experiment.controller, sc.duration, sensors=sensors,
+                    sensor_model=build_sensor_model(sc), seed=sc.seed, progress=progress)
     arrays = traj.arrays()
-    indexes = performance_indexes(arrays, t_r=sc.t_r)
+    measured = sc.sensors.indexes_from == "measured"  # as a laboratory must: from its sensors
+    indexes = performance_indexes(measured_arrays(arrays) if measured else arrays, t_r=sc.t_r)
     bounds = lpv_bounds(sc)
     validity = lpv_validity(arrays, *bounds) if bounds is not None else None
     return RunResult(

@@ -18,17 +18,31 @@ Sections (defaults in brackets):
   ``gravity`` [[0, 0]].
 * ``[plant]``: what the simulated robot has and the controllers do not model:
   joint friction ``viscous`` (N m s/rad) and ``coulomb`` (N m), each one value for
-  every joint or one per joint, ``coulomb_velocity`` [0.01 rad/s], and parameter
-  error ``mass_scale`` [1.1], ``inertia_scale`` [1.1] (arm links) and
-  ``object_mass_scale`` [1.2] (the object's mass and inertia). Friction defaults are
-  a calibration (:data:`DEFAULT_COULOMB`, :data:`FRICTION_CALIBRATION`): Coulomb ≈ 0.01
-  N m and viscous ≈ 0.01 N m s/rad on every joint.
+  every joint or one per joint, ``passive_viscous`` and ``passive_coulomb`` [unset: the
+  joint's value above] for the passive joints alone, ``coulomb_velocity`` [0.01 rad/s],
+  an actuator ``deadzone`` (N m, one value or one per joint) [0]: the actuator delivers
+  ``sign(τ) max(|τ| − deadzone, 0)`` of the commanded ``τ``, and parameter error
+  ``mass_scale`` [1.1], ``inertia_scale`` [1.1] (arm links) and ``object_mass_scale``
+  [1.2] (the object's mass and inertia). Friction defaults are a calibration
+  (:data:`FRICTION_CALIBRATION`, the bundled ``calibration.toml``): the compensated level
+  plus the residual on every joint.
+* ``[compensation]``: the controller's friction feedforward
+  (:mod:`coopmanip.controllers.compensation`): ``enabled`` [true], the estimate
+  ``coulomb`` (N m) and ``viscous`` (N m s/rad), one value or one per joint [the
+  calibrated level], ``coulomb_velocity`` [0.01 rad/s], ``velocity`` = "desired"
+  (``B_q ẋ_o^d``) | "measured" ["desired"]. Passive joints get none.
 * ``[task]``: ``x_start`` [[0.20, 0.35, 0°]], ``x_end`` [[0.25, 0.40, 0°]], ``duration``
   [5 s] (paper §6, :mod:`coopmanip.presets`), ``min_sigma`` [0.03]: the smallest arm-Jacobian singular value
   accepted along the path (the default path keeps ≈ 0.12).
 * ``[disturbance]``: ``kind`` ["paper"] or "none", ``scale`` [1].
 * ``[sensors]``: Gaussian noise standard deviations ``q`` (rad), ``dq`` (rad/s),
-  ``h`` (N, N m) [all 0].
+  ``h`` (N, N m) [all 0]; ``encoder_counts`` (counts per revolution, 16 to 2³⁰) [unset:
+  exact angles]; ``velocity_filter`` (Hz): joint velocities by finite differences of the
+  encoder angles through a first-order low-pass of this cutoff [unset: a velocity
+  sensor]; ``wrench_filter`` (Hz): first-order low-pass on the wrench sensors [unset:
+  none] (cutoffs up to the Nyquist frequency 1/(2 dt)); ``indexes_from`` = "plant" |
+  "measured" ["plant"]: the indexes from the plant's signals or, as a laboratory must,
+  from the measured ones (:mod:`coopmanip.simulation`).
 * ``[controller]``: ``kind`` = "game" | "lpv" | "computed-torque" | "hybrid" and that
   kind's keys (:class:`GameSpec`, :class:`LpvSpec`, :class:`ComputedTorqueSpec`,
   :class:`HybridSpec`).
@@ -87,6 +101,7 @@ __all__ = [
     "TaskSpec",
     "DisturbanceSpec",
     "SensorSpec",
+    "CompensationSpec",
     "GameSpec",
     "LpvSpec",
     "ComputedTorqueSpec",
@@ -97,6 +112,10 @@ __all__ = [
     "DEFAULT_VISCOUS",
     "VISCOUS_PER_COULOMB",
     "FRICTION_CALIBRATION",
+    "DEFAULT_COMPENSATION_COULOMB",
+    "DEFAULT_COMPENSATION_VISCOUS",
+    "CALIBRATION_FILE",
+    "read_calibration",
     "bundled_dir",
     "bundled_names",
     "parse_scenario",
@@ -107,34 +126,20 @@ __all__ = [
 ]
 
 # --- friction defaults ------------------------------------------------------------------------
-#: Fixed ratio of viscous (N m s/rad) to Coulomb (N m) friction, an assumption: the
-#: calibration fits one scalar, the Coulomb level, and viscous friction follows it.
-VISCOUS_PER_COULOMB = 1.0
-#: Coulomb friction of every joint (N m): calibrated by coopmanip.experiments.calibration on
-#: 2026-12-15: L2[x̃] = 0.01158 for uarm2-full-game over 5 s (Table II's value); there
-#: E[τ] = 0.2469 N m s. SPEC §1 asks to fit E[τ] = 1.1200 instead, but that value is reached
-#: only at 0.353 N m, where the reference case stalls (the object covers 2 % of its path), so
-#: the tracking index of the same case is fitted; see FRICTION_CALIBRATION.
-DEFAULT_COULOMB = 0.009977
-#: Viscous friction of every joint (N m s/rad), ``VISCOUS_PER_COULOMB × DEFAULT_COULOMB``.
-DEFAULT_VISCOUS = VISCOUS_PER_COULOMB * DEFAULT_COULOMB
-#: The calibration behind the defaults, for reports (``coopmanip calibrate --index L2_x``).
-FRICTION_CALIBRATION = {
-    "scenario": "uarm2-full-game",
-    "index": "L2_x",
-    "target": 0.01158,
-    "coulomb": DEFAULT_COULOMB,
-    "viscous": DEFAULT_VISCOUS,
-    "date": "2026-12-15",
-    "text": "calibrated by coopmanip.experiments.calibration on 2026-12-15 so that the reference case "
-            "uarm2-full-game (fully actuated, game theory, γ = 4) gives Table II's L2[x̃] = 0.01158 over 5 s "
-            "(there E[τ] = 0.2469 N m s)",
-    "note": "SPEC §1 asks for a fit of the reference case's E[τ] = 1.1200 N m s. In this model that value is "
-            "reached only at Coulomb friction 0.353 N m, where the reference case stalls (the object covers 2 % "
-            "of its path, L2[x̃] = 0.047); while the object follows its path E[τ] stays far below 1.12 "
-            "(0.25 N m s at the friction that matches L2[x̃]). The tracking index of the same case is fitted "
-            "instead; E[τ] is a prediction like every other number.",
-}
+#: The calibration of the bundled rig (SPEC §6), plain data written by ``coopmanip calibrate --write``.
+CALIBRATION_FILE = Path(str(resources.files("coopmanip") / "calibration.toml"))
+
+
+def read_calibration(path: Path = CALIBRATION_FILE) -> dict[str, Any]:
+    """The friction calibration (:mod:`coopmanip.experiments.calibration`) as plain data."""
+    try:
+        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError) as err:
+        raise ScenarioError(f"{path}: cannot read the friction calibration: {err}") from None
+    for key in ("compensated_coulomb", "residual_coulomb", "viscous_per_coulomb"):
+        if not (_is_number(data.get(key)) and data[key] >= 0):
+            raise ScenarioError(f"{path}: {key}: expected a number ≥ 0, got {data.get(key)!r}")
+    return data
 
 
 class ScenarioError(ValueError):
@@ -211,6 +216,20 @@ NonNegPerComponent = _typed(_number_or_list(length_hint="one for all, or one per
 Matrix3 = _typed(_matrix3, "scalar × I₃ or 3×3")
 Vec3 = _typed(_vec3, "3 numbers")
 NumberOrVec3 = _typed(_number_or_vec3, "number or 3 numbers")
+
+
+#: The calibration behind the friction defaults (the fitted numbers, where and when; its file
+#: header names the fit). Every other number a reproduction reports is a prediction.
+FRICTION_CALIBRATION: dict[str, Any] = read_calibration()
+#: Fixed ratio of viscous (N m s/rad) to Coulomb (N m) friction, an assumption of the fit, for the
+#: plant and the estimate alike.
+VISCOUS_PER_COULOMB = float(FRICTION_CALIBRATION["viscous_per_coulomb"])
+#: The controller's friction estimate on every active joint (N m; N m s/rad): the compensated level.
+DEFAULT_COMPENSATION_COULOMB = float(FRICTION_CALIBRATION["compensated_coulomb"])
+DEFAULT_COMPENSATION_VISCOUS = VISCOUS_PER_COULOMB * DEFAULT_COMPENSATION_COULOMB
+#: The plant's friction on every joint: the compensated level plus the residual (true − estimate).
+DEFAULT_COULOMB = DEFAULT_COMPENSATION_COULOMB + float(FRICTION_CALIBRATION["residual_coulomb"])
+DEFAULT_VISCOUS = VISCOUS_PER_COULOMB * DEFAULT_COULOMB
 
 
 class _Spec(BaseModel):
@@ -305,11 +324,18 @@ class SystemSpec(_Spec):
 
 
 class PlantSpec(_Spec):
-    """The simulated robot ("the truth"): friction and parameter error (SPEC §1)."""
+    """The simulated robot ("the truth"): friction, actuator deadzone and parameter error (SPEC §1, §6).
+
+    ``passive_viscous`` / ``passive_coulomb`` replace the friction of the passive joints
+    (unset: the joint's value of ``viscous`` / ``coulomb``).
+    """
 
     viscous: PerJoint = DEFAULT_VISCOUS
     coulomb: PerJoint = DEFAULT_COULOMB
+    passive_viscous: float | None = Field(None, ge=0)
+    passive_coulomb: float | None = Field(None, ge=0)
     coulomb_velocity: float = Field(0.01, gt=0)
+    deadzone: PerJoint = 0.0
     mass_scale: float = Field(1.1, gt=0, le=10)
     inertia_scale: float = Field(1.1, gt=0, le=10)
     object_mass_scale: float = Field(1.2, gt=0, le=10)
@@ -332,11 +358,28 @@ class DisturbanceSpec(_Spec):
 
 
 class SensorSpec(_Spec):
-    """Standard deviations of Gaussian sensor noise (0: ideal sensors)."""
+    """Sensor noise (standard deviations, 0: none), encoder resolution, sensor filters and
+    where the indexes come from (:class:`coopmanip.simulation.SensorModel`; unset: ideal)."""
 
     q: float = Field(0.0, ge=0)
     dq: float = Field(0.0, ge=0)
     h: float = Field(0.0, ge=0)
+    encoder_counts: int | None = Field(None, ge=16, le=2**30)
+    velocity_filter: float | None = Field(None, gt=0)
+    wrench_filter: float | None = Field(None, gt=0)
+    indexes_from: Literal["plant", "measured"] = "plant"
+
+
+class CompensationSpec(_Spec):
+    """The controller's friction feedforward (:mod:`coopmanip.controllers.compensation`): the estimate
+    of each joint's Coulomb (N m) and viscous (N m s/rad) friction, on the desired or the measured joint
+    velocity; zero at passive joints. Defaults: the calibrated compensated level (SPEC §6)."""
+
+    enabled: bool = True
+    coulomb: PerJoint = DEFAULT_COMPENSATION_COULOMB
+    viscous: PerJoint = DEFAULT_COMPENSATION_VISCOUS
+    coulomb_velocity: float = Field(0.01, gt=0)
+    velocity: Literal["desired", "measured"] = "desired"
 
 
 # --- controllers ------------------------------------------------------------------------------
@@ -454,6 +497,7 @@ class Scenario(_Spec):
     task: TaskSpec = TaskSpec()
     disturbance: DisturbanceSpec = DisturbanceSpec()
     sensors: SensorSpec = SensorSpec()
+    compensation: CompensationSpec = CompensationSpec()
     controller: ControllerSpec
     squeeze: SqueezeSpec = SqueezeSpec()
     simulation: SimulationSpec = SimulationSpec()
@@ -465,10 +509,17 @@ class Scenario(_Spec):
     @model_validator(mode="after")
     def _consistent(self):
         n_q = self.system.n_q
-        for key in ("viscous", "coulomb"):
-            v = getattr(self.plant, key)
+        for table, key in (("plant", "viscous"), ("plant", "coulomb"), ("plant", "deadzone"),
+                           ("compensation", "viscous"), ("compensation", "coulomb")):
+            v = getattr(getattr(self, table), key)
             if isinstance(v, tuple) and len(v) != n_q:
-                raise ValueError(f"plant.{key}: {len(v)} values for {n_q} joints; give one, or one per joint")
+                raise ValueError(f"{table}.{key}: {len(v)} values for {n_q} joints; give one, or one per joint")
+        nyquist = 0.5 / self.simulation.dt
+        for key in ("velocity_filter", "wrench_filter"):
+            f = getattr(self.sensors, key)
+            if f is not None and f > nyquist:
+                raise ValueError(f"sensors.{key}: {f:g} Hz is above the Nyquist frequency {nyquist:g} Hz of "
+                                 f"simulation.dt = {self.simulation.dt:g} s; give a cutoff in (0, {nyquist:g}]")
         if self.simulation.t_r is not None and self.simulation.t_r > self.duration * (1 + 1e-12):
             raise ValueError(
                 f"simulation.t_r: {self.simulation.t_r:g} s is beyond the simulated duration {self.duration:g} s"

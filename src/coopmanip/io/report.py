@@ -18,7 +18,14 @@ from typing import Any
 
 from coopmanip.experiments.reference import FINDINGS, PAPER_CASES
 from coopmanip.experiments.reproduce import Reproduction
-from coopmanip.experiments.scenario import FRICTION_CALIBRATION, DEFAULT_COULOMB, DEFAULT_VISCOUS
+from coopmanip.experiments.scenario import (
+    DEFAULT_COMPENSATION_COULOMB,
+    DEFAULT_COMPENSATION_VISCOUS,
+    DEFAULT_COULOMB,
+    DEFAULT_VISCOUS,
+    FRICTION_CALIBRATION,
+    VISCOUS_PER_COULOMB,
+)
 from coopmanip.experiments.synthesis import GameTheoryRecord, LpvRecord
 from coopmanip.io.results import atomic_directory, to_jsonable, write_json, write_run_files
 
@@ -53,23 +60,28 @@ def table_rows(rep: Reproduction) -> list[dict[str, Any]]:
 
 
 def _friction_text(rep: Reproduction) -> list[str]:
-    plants = {(str(c.result.scenario.plant.coulomb), str(c.result.scenario.plant.viscous))
+    cal = FRICTION_CALIBRATION
+    fitted = ", ".join({"L2_x": "L2[x̃]", "E_tau": "E[τ]"}[k] + f" = {cal['targets'][k]:g}" for k in cal["fitted"])
+    plants = {(str(c.result.scenario.plant.coulomb), str(c.result.scenario.compensation.coulomb))
               for c in rep.cases if c.result is not None}
-    default = (str(DEFAULT_COULOMB), str(DEFAULT_VISCOUS))
+    default = (str(DEFAULT_COULOMB), str(DEFAULT_COMPENSATION_COULOMB))
     lines = [
         "## What is fitted and what is predicted",
         "",
-        f"One number is fitted: the joint friction of the simulated plant, Coulomb {DEFAULT_COULOMB:.4g} N m and "
-        f"viscous {DEFAULT_VISCOUS:.4g} N m s/rad on every joint (viscous tied to Coulomb in a fixed ratio), "
-        f"{FRICTION_CALIBRATION['text']}. Every other number below is a prediction of the model, not a fit.",
+        f"Two parameters are fitted, on the reference case `{cal['scenario']}` (fully actuated, game theory) only, "
+        f"to two of its Table II numbers ({fitted}, {cal['date']}, `coopmanip calibrate`): the compensated friction "
+        f"level (the controller's feedforward of its friction estimate at every active joint) Coulomb "
+        f"{DEFAULT_COMPENSATION_COULOMB:.4g} N m and viscous {DEFAULT_COMPENSATION_VISCOUS:.4g} N m s/rad, and the "
+        f"residual {cal['residual_coulomb']:.4g} N m, so that the plant's friction is Coulomb {DEFAULT_COULOMB:.4g} "
+        f"N m and viscous {DEFAULT_VISCOUS:.4g} N m s/rad on every joint (viscous tied to Coulomb, "
+        f"{VISCOUS_PER_COULOMB:g} N m s/rad per N m; passive joints keep the plant's friction and get no "
+        "compensation). Every other number below is a prediction of the model, not a fit, and no finding is "
+        "decided by a fitted number.",
         "",
     ]
-    note = FRICTION_CALIBRATION.get("note")
-    if note:
-        lines += [f"Note on the fit: {note}", ""]
     if plants and plants != {default}:
         lines += ["**These runs did not use the calibrated friction** (overridden with `--set`): "
-                  + "; ".join(f"coulomb = {c}, viscous = {v}" for c, v in sorted(plants)), ""]
+                  + "; ".join(f"plant coulomb = {c}, compensation coulomb = {v}" for c, v in sorted(plants)), ""]
     return lines
 
 

@@ -93,6 +93,7 @@ def synthesis_lines(name: str, record: SynthesisRecord) -> list[str]:
             f"  T12 = {matrix_text(sol.T12)}",
             f"  K   = {matrix_text(sol.K)}",
             f"  eq. (27) residual: {sol.riccati_residual:.2e}",
+            f"  {sol.gamma_note()}",
         ]
     if isinstance(record, LpvRecord):
         syn = record.synthesis
@@ -197,8 +198,11 @@ def comparison_text(outcomes: Sequence[ScenarioOutcome]) -> str:
         ok = "–" if validity is None else ("yes" if validity["ok"] else "NO")
         rows.append([sc.name, sc.controller.kind, f"{ix.L2_x:.5g}", f"{ix.E_tau:.5g}", f"{ix.E_h_oS:.5g}",
                      num(o.result.synthesis.gamma, ".4g"), ok])
-    return table(["scenario", "controller", "L2[x~]", "E[tau] (N m s)", "E[h_oS] (N s)", "gamma", "rho in P, nu"],
+    text = table(["scenario", "controller", "L2[x~]", "E[tau] (N m s)", "E[h_oS] (N s)", "gamma", "rho in P, nu"],
                  rows)
+    notes = {o.result.synthesis.solution.gamma_note() for o in outcomes
+             if o.result is not None and getattr(o.result.synthesis, "kind", None) == "game"}
+    return text + "".join(f"\ngame theory: {n}" for n in sorted(notes))
 
 
 def reproduction_text(rep: Reproduction) -> str:
@@ -220,10 +224,14 @@ def reproduction_text(rep: Reproduction) -> str:
 
 
 def calibration_text(r: CalibrationResult) -> str:
-    """``coopmanip calibrate``: the fitted friction, the reference case there, the line to record."""
+    """``coopmanip calibrate``: the fitted levels, the reference case there, the line that names the fit."""
     return "\n".join([
-        f"coulomb = {r.coulomb:.6g} N m, viscous = {r.viscous:.6g} N m s/rad (every joint)",
+        f"compensated friction: coulomb = {r.compensated_coulomb:.6g} N m, viscous = "
+        f"{r.viscous_per_coulomb * r.compensated_coulomb:.6g} N m s/rad (every active joint, the controller's estimate)",
+        f"residual friction: coulomb = {r.residual_coulomb:.6g} N m (plant = {r.plant_coulomb:.6g} N m, viscous "
+        f"{r.viscous_per_coulomb * r.plant_coulomb:.6g} N m s/rad, every joint)",
         f"reference case there: L2[x~] = {r.L2_x:.5g}, E[tau] = {r.E_tau:.5g} N m s, E[h_oS] = {r.E_h_oS:.5g} N s; "
         f"object reached {100 * r.path_fraction:.0f} % of the path ({len(r.evaluations)} runs of {r.duration:g} s)",
+        "fitted: L2[x~] and E[tau] of " + r.scenario + "; every other number is a prediction",
         r.comment(),
     ])

@@ -189,11 +189,34 @@ class GameTheorySolution:
             raise ValueError(f"x_tilde must have shape ({2 * self.n},), got {x.shape}")
         return -(self.gain @ x)
 
+    @property
+    def gamma_drops_out(self) -> bool:
+        """Whether γ drops out of the closed loop of eqs. (25), (28).
+
+        ``T11⁻¹T12 = Q1⁻¹Q2`` whatever γ, and with ``s = R1ᵀ(Q1 ė + Q2 e)``, ``u = −R⁻¹ s``
+        the law's last term is ``T11⁻¹M̄⁻¹(C̄ + R⁻¹) s = Q1⁻¹R1⁻ᵀ M̄⁻¹(C̄ + R⁻¹) R1ᵀ (Q1 ė + Q2 e)``.
+        When R is a multiple of I, so is R1 (= r I, r² = (1/ρ − γ⁻²)⁻¹) and r cancels: the
+        commanded acceleration does not depend on γ. The paper's weights (R = I, Q1 = I,
+        Q2 = 10 I) are such: T11 = r I, T12 = 10 r I with r = 1.0328 at γ = 4.
+        """
+        R = self.R
+        return bool(np.allclose(R, R[0, 0] * np.eye(R.shape[0]), rtol=1e-12, atol=0.0))
+
+    def gamma_note(self) -> str:
+        """One line saying whether γ enters the loop (for wherever γ is reported)."""
+        if self.gamma_drops_out:
+            r = float(self.T11[0, 0] / self.Q1[0, 0]) if self.Q1[0, 0] else float("nan")
+            return (f"with scalar R, gamma drops out of the loop: T11 = R1'Q1, T12 = R1'Q2 with R1 = {r:.5g} I, and "
+                    f"R1 cancels from eq. (25); the closed loop is the same for every admissible gamma")
+        return "R is not a multiple of I: gamma enters the loop through R1 = (R^-1 - gamma^-2 I)^(-1/2)"
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly record (nested lists of floats)."""
         return {
             "method": "game_theory",
             "gamma": self.gamma,
+            "gamma_drops_out": self.gamma_drops_out,
+            "gamma_note": self.gamma_note(),
             "Q1": self.Q1.tolist(),
             "Q2": self.Q2.tolist(),
             "Q12": self.Q12.tolist(),
