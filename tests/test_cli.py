@@ -196,13 +196,25 @@ def test_reproduce_reports_a_failing_case_and_runs_the_others(tmp_path, capsys, 
 
 def test_reproduce_diagnostics_measure_the_explanations():
     """The "why" section's numbers come from runs: without disturbances squeeze control must lower E[h_oS]
-    (the integral law drives λ_Sc to 0, eq. 15), and the game-theory position gains are positive (K > 0)."""
-    from coopmanip.experiments.reproduce import diagnose, reproduce
+    (the integral law drives λ_Sc to 0, eq. 15), unfiltered measured and plant squeeze agree, the residual
+    raises the tracking error and the compensated level the torque, and the game-theory position gains are
+    positive (K > 0)."""
+    from coopmanip.experiments.reproduce import DISTURBANCE_SCALES, QUICK_GRIDS, diagnose, reproduce
 
-    rep = reproduce(cases=["uarm2-full-game", "uarm2-under-hybrid"], quick=True, overrides=["simulation.duration=2.0"])
-    d = diagnose(rep.cases, quick=True, overrides=["simulation.duration=2.0"])
-    assert set(d.squeeze_cut_without_disturbance) == {"quasi-LPV", "game theory"}
-    assert all(r > 1.0 for r in d.squeeze_cut_without_disturbance.values())
+    over = ["simulation.duration=2.0"]
+    rep = reproduce(cases=["uarm2-full-game", "uarm2-under-game", "uarm2-under-hybrid"], quick=True, overrides=over)
+    d = rep.diagnostics
+    assert d is not None and d.separability["L2_x/residual"] > 0 and d.separability["E_tau/compensated"] > 0
+    assert len(d.squeeze_filter) == 2 * len(QUICK_GRIDS["cutoffs"]) * len(DISTURBANCE_SCALES)
+    for p in d.squeeze_filter:
+        if p.disturbance == 0.0:
+            assert p.plant_cut > 1.0, p
+        if p.cutoff is None:
+            assert p.measured_cut == pytest.approx(p.plant_cut, rel=0.02)  # one sample and the estimate apart
+    assert d.sensors and d.sensors[0].encoder_counts is None
+    assert [v.coulomb for v in d.passive_friction][1:] == [pytest.approx(v) for v in
+                                                           [d.passive_friction[1].coulomb, 0.0]]
+    assert d.passive_friction[2].values["uarm2-under-game"].L2_x < d.passive_friction[0].values["uarm2-under-game"].L2_x
     assert d.game_position_gain is not None and 0 < d.game_position_gain[0] <= d.game_position_gain[-1]
     assert d.hybrid_kp == 100.0
-    assert rep.diagnostics is not None
+    assert diagnose(rep.cases[:1], quick=True, overrides=over).hybrid_sweep == ()  # needs the underactuated H∞ runs

@@ -19,6 +19,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Callable, Mapping
 
+from coopmanip.experiments.scenario import FRICTION_CALIBRATION
+
 __all__ = [
     "IndexValues",
     "PaperCase",
@@ -74,8 +76,9 @@ PAPER_CASES: dict[str, PaperCase] = {
 PAPER_CASE_NAMES = tuple(PAPER_CASES)
 
 
-#: The numbers a calibration fits (SPEC §1, §6): the reference case's L2[x̃] and E[τ] (Table II).
-FITTED_NUMBERS = frozenset({("uarm2-full-game", "L2_x"), ("uarm2-full-game", "E_tau")})
+#: The numbers the calibration fitted (SPEC §1, §6; the bundled calibration.toml): the reference
+#: case's L2[x̃] and E[τ] (Table II).
+FITTED_NUMBERS = frozenset((FRICTION_CALIBRATION["scenario"], k) for k in FRICTION_CALIBRATION["fitted"])
 #: The reported numbers a reproduction predicts (the target of SPEC §6): every case's three indexes
 #: except the reference case's, the four "≈ Table III" ones included (18 numbers).
 PREDICTED_NUMBERS = tuple((name, index) for name in PAPER_CASE_NAMES if name != "uarm2-full-game"

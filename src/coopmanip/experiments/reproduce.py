@@ -6,8 +6,8 @@ synthesis or simulation failure) is recorded with its error and the others still
 run. The result holds, per case, our indexes, the paper's, the ratios ours/paper,
 and each SPEC §3 finding evaluated on our numbers and on the paper's.
 ``quick`` designs the quasi-LPV laws on a 2-point grid instead of the paper's 3
-(seconds instead of a minute); every run keeps its full length, so the indexes stay
-comparable with the paper's.
+(seconds instead of a minute) and runs the diagnostic studies on coarser grids; every
+run keeps its full length, so the indexes stay comparable with the paper's.
 """
 
 from __future__ import annotations
@@ -20,23 +20,27 @@ from typing import Callable, Sequence
 from coopmanip.experiments.build import TaskPathError, build_experiment
 from coopmanip.experiments.reference import (
     FINDINGS,
+    FITTED_NUMBERS,
     PAPER_CASE_NAMES,
     PAPER_CASES,
+    PREDICTED_NUMBERS,
     FindingResult,
     IndexValues,
     evaluate_findings,
     paper_values,
+    within_factor,
 )
 from coopmanip.experiments.run import RunResult, run_experiment
-from coopmanip.experiments.scenario import ScenarioError, load_scenario
+from coopmanip.experiments.scenario import FRICTION_CALIBRATION, VISCOUS_PER_COULOMB, ScenarioError, load_scenario
 from coopmanip.experiments.synthesis import GameTheoryRecord, PdRecord
 from coopmanip.model.arm import KinematicsError
 from coopmanip.model.system import SystemError_
 from coopmanip.plant import SimulationError
 from coopmanip.synthesis.errors import SynthesisError
 
-__all__ = ["CASE_ERRORS", "QUICK_OVERRIDES", "CaseOutcome", "Diagnostics", "Reproduction", "reproduce",
-           "case_overrides", "check_cases", "diagnose"]
+__all__ = ["CASE_ERRORS", "QUICK_OVERRIDES", "QUICK_GRIDS", "CaseOutcome", "Diagnostics", "HybridGainPoint", "SqueezeFilterPoint",
+           "PassiveFrictionVariant", "Reproduction", "reproduce", "case_overrides", "check_cases", "diagnose",
+           "HYBRID_NATURAL_FREQUENCIES", "WRENCH_CUTOFFS", "DISTURBANCE_SCALES", "SENSOR_SETTINGS", "SensorPoint"]
 
 #: Failures that make one case fail and let the others run.
 CASE_ERRORS = (ScenarioError, TaskPathError, SynthesisError, SimulationError, SystemError_, KinematicsError)
@@ -69,19 +73,97 @@ class CaseOutcome:
         return IndexValues(ours.L2_x / paper.L2_x, ours.E_tau / paper.E_tau, ours.E_h_oS / paper.E_h_oS)
 
 
+#: The hybrid baseline's unpublished gains, swept as a natural frequency ω_n (rad/s) at ζ = 1:
+#: K_p = ω_n², K_d = 2 ω_n (the bundled scenario has ω_n = 10 rad/s).
+HYBRID_NATURAL_FREQUENCIES = (1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 7.0, 10.0, 15.0)
+#: Wrench-sensor low-pass cutoffs (Hz; None: unfiltered) and disturbance scales of the squeeze study.
+WRENCH_CUTOFFS = (None, 10.0, 3.0, 1.0)
+DISTURBANCE_SCALES = (1.0, 0.0)
+#: Encoder resolutions (counts per revolution; None: exact angles and a velocity sensor) and
+#: velocity-filter cutoffs (Hz) of the sensor study: joint velocities by filtered finite differences.
+SENSOR_SETTINGS = ((None, None), (65536, 50.0), (16384, 50.0), (16384, 20.0), (4096, 50.0), (4096, 20.0))
+#: ``--quick``'s coarser grids of the same studies.
+QUICK_GRIDS = {"omega_n": (2.0, 5.0, 10.0), "cutoffs": (None, 1.0), "sensors": ((None, None), (16384, 50.0))}
+
+
+@dataclass(frozen=True)
+class HybridGainPoint:
+    """The underactuated hybrid run at one gain, and what two findings say with it."""
+
+    omega_n: float  # rad/s; K_p = ω_n², K_d = 2 ω_n
+    values: IndexValues
+    tau_excess: float  # E[τ] / mean of the underactuated H∞ runs − 1
+    squeeze_excess: float  # E[h_oS] likewise
+    game_tracks_best: bool | None  # the finding with this hybrid (fitted numbers not counted)
+    hybrid_costs_more: bool | None
+
+
+@dataclass(frozen=True)
+class SqueezeFilterPoint:
+    """E[h_oS] with and without squeeze control, for one H∞ law, wrench filter and disturbance scale:
+    from the plant's wrenches and from the (filtered) measured ones, as a laboratory computes it."""
+
+    law: str  # "lpv" | "game"
+    cutoff: float | None  # Hz, wrench-sensor low-pass (None: unfiltered)
+    disturbance: float  # scale of the paper's τ_d
+    plant_on: float
+    plant_off: float
+    measured_on: float
+    measured_off: float
+
+    @property
+    def plant_cut(self) -> float:
+        return self.plant_off / self.plant_on
+
+    @property
+    def measured_cut(self) -> float:
+        return self.measured_off / self.measured_on
+
+
+@dataclass(frozen=True)
+class SensorPoint:
+    """The underactuated H∞ and hybrid runs with encoders of finite resolution and velocity by filtered
+    finite differences (the calibration unchanged), and the hybrid finding there."""
+
+    encoder_counts: int | None
+    velocity_cutoff: float | None  # Hz
+    values: dict[str, IndexValues]  # uarm2-under-lpv, uarm2-under-game, uarm2-under-hybrid
+    tau_excess: float
+    squeeze_excess: float
+    hybrid_costs_more: bool | None
+    game_tracks_best: bool | None
+
+
+@dataclass(frozen=True)
+class PassiveFrictionVariant:
+    """The underactuated cases with another friction at the passive joint (nothing else changed)."""
+
+    label: str
+    coulomb: float | None  # N m at the passive joint (None: the plant's, the default); viscous tied to it
+    values: dict[str, IndexValues]  # every case: the underactuated ones re-run, the others as in the main runs
+    within: tuple[int, int]  # of the predicted numbers, within a factor of two
+    findings: dict[str, bool | None]
+
+
 @dataclass(frozen=True)
 class Diagnostics:
-    """Measurements that explain where our findings differ from the paper's.
+    """Measurements that explain where our numbers and findings differ from the paper's.
 
-    ``squeeze_cut_without_disturbance``: E[h_oS] without / with squeeze control for each
-    H∞ law when the 2–3 Hz joint disturbances are switched off (the integral law,
-    K_i = 0.9 s⁻¹, cannot follow them). ``game_position_gain``: the range of the
-    eigenvalues of ``M̄⁻¹ T11⁻¹ R⁻¹ T12`` (s⁻², the acceleration per metre of error that
-    eq. (25) commands) at mid-path, beside the hybrid's ``K_p``.
+    ``separability``: elasticities d ln(index) / d ln(level) of the reference case at the fit
+    (10 % steps of the compensated level and of the residual). ``hybrid_sweep``: the
+    hybrid's gains. ``squeeze_filter``: E[h_oS] with and without squeeze control against the
+    wrench filter and the disturbance. ``sensors``: encoder resolution and velocity filter.
+    ``passive_friction``: the underactuated cases with
+    other friction at the passive joint. ``game_position_gain``: the range of the eigenvalues
+    of ``M̄⁻¹ T11⁻¹ R⁻¹ T12`` (s⁻²) at mid-path, beside the hybrid's ``K_p``.
     """
 
-    squeeze_cut_without_disturbance: dict[str, float]
-    game_position_gain: tuple[float, float] | None
+    separability: dict[str, float]
+    hybrid_sweep: tuple[HybridGainPoint, ...]
+    squeeze_filter: tuple[SqueezeFilterPoint, ...]
+    sensors: tuple[SensorPoint, ...]
+    passive_friction: tuple[PassiveFrictionVariant, ...]
+    game_position_gain: tuple[float, ...] | None
     hybrid_kp: float | None
 
 
@@ -153,7 +235,7 @@ def reproduce(
         on_case("diagnostics", "simulate")
     return Reproduction(
         cases=tuple(outcomes),
-        ours=evaluate_findings(ours),
+        ours=evaluate_findings(ours, FITTED_NUMBERS),
         paper=evaluate_findings(paper_values()),
         quick=quick,
         overrides=tuple(overrides),
@@ -161,47 +243,139 @@ def reproduce(
     )
 
 
-#: Squeeze on/off pairs re-run without disturbances by :func:`diagnose`.
-_SQUEEZE_PAIRS = {"quasi-LPV": ("uarm2-under-lpv", "uarm2-under-lpv-nosqueeze"),
-                  "game theory": ("uarm2-under-game", "uarm2-under-game-nosqueeze")}
+def _run(name: str, extra: Sequence[str], *, quick: bool, overrides: Sequence[str], cache_dir: Path | None):
+    """One extra run of case ``name`` with ``extra`` overrides after the case's own (``None`` if it fails)."""
+    try:
+        scenario = load_scenario(name, [*case_overrides(name, quick=quick, overrides=overrides), *extra])
+        return run_experiment(build_experiment(scenario, cache_dir=cache_dir))
+    except CASE_ERRORS:
+        return None
+
+
+def _values(result) -> IndexValues:
+    i = result.indexes
+    return IndexValues(i.L2_x, i.E_tau, i.E_h_oS)
 
 
 def diagnose(outcomes: Sequence[CaseOutcome], *, quick: bool, overrides: Sequence[str],
              cache_dir: Path | None = None) -> Diagnostics:
-    """The measurements of :class:`Diagnostics` (a few extra short runs, no files)."""
+    """The measurements of :class:`Diagnostics` (extra runs, no files)."""
     import numpy as np
 
     from coopmanip.model.system import chain_terms, reduced_dynamics
+    from coopmanip.simulation import measured_arrays
+    from coopmanip.experiments.indexes import performance_indexes
 
+    kw = dict(quick=quick, overrides=overrides, cache_dir=cache_dir)
+    omegas = QUICK_GRIDS["omega_n"] if quick else HYBRID_NATURAL_FREQUENCIES
+    cutoffs = QUICK_GRIDS["cutoffs"] if quick else WRENCH_CUTOFFS
+    sensor_settings = QUICK_GRIDS["sensors"] if quick else SENSOR_SETTINGS
     by_name = {c.name: c for c in outcomes if c.result is not None}
-    cut = {}
-    for law, pair in _SQUEEZE_PAIRS.items():
-        values = []
-        for name in pair:
-            try:
-                extra = [*case_overrides(name, quick=quick, overrides=overrides), "disturbance.kind=none"]
-                result = run_experiment(build_experiment(load_scenario(name, extra), cache_dir=cache_dir))
-                values.append(result.indexes.E_h_oS)
-            except CASE_ERRORS:
-                break
-        if len(values) == 2 and values[0] > 0:
-            cut[law] = values[1] / values[0]
+    ours = {n: c.values for n, c in by_name.items()}
+
+    # separability of the two fitted levels at the fit
+    separability: dict[str, float] = {}
+    ref = by_name.get("uarm2-full-game")
+    if ref is not None:
+        comp = ref.result.scenario.compensation
+        plant = ref.result.scenario.plant
+        c, total = float(np.max(comp.coulomb)), float(np.max(plant.coulomb))
+        r = total - c
+        step = 1.1
+        runs = {"compensated": _run("uarm2-full-game", [f"compensation.coulomb={step * c!r}",
+                                                        f"compensation.viscous={VISCOUS_PER_COULOMB * step * c!r}",
+                                                        f"plant.coulomb={step * c + r!r}",
+                                                        f"plant.viscous={VISCOUS_PER_COULOMB * (step * c + r)!r}"], **kw),
+                "residual": _run("uarm2-full-game", [f"plant.coulomb={c + step * r!r}",
+                                                     f"plant.viscous={VISCOUS_PER_COULOMB * (c + step * r)!r}"], **kw)}
+        base = ref.result.indexes
+        for level, res in runs.items():
+            if res is not None and c > 0 and r > 0:
+                for idx in ("L2_x", "E_tau"):
+                    separability[f"{idx}/{level}"] = float(np.log(getattr(res.indexes, idx) / getattr(base, idx))
+                                                           / np.log(step))
+
+    # the hybrid's unpublished gains
+    sweep = []
+    if {"uarm2-under-lpv", "uarm2-under-game"} <= set(ours):
+        hinf = [ours["uarm2-under-lpv"], ours["uarm2-under-game"]]
+        for w in omegas:
+            res = _run("uarm2-under-hybrid", [f"controller.kp={w * w!r}", f"controller.kd={2 * w!r}"], **kw)
+            if res is None:
+                continue
+            v = _values(res)
+            found = evaluate_findings({**ours, "uarm2-under-hybrid": v}, FITTED_NUMBERS)
+            sweep.append(HybridGainPoint(
+                w, v, v.E_tau / np.mean([h.E_tau for h in hinf]) - 1, v.E_h_oS / np.mean([h.E_h_oS for h in hinf]) - 1,
+                found["game_tracks_best"].holds, found["hybrid_costs_more"].holds))
+
+    # squeeze on/off against the wrench filter and the disturbance
+    filt = []
+    for law in ("lpv", "game"):
+        for scale in DISTURBANCE_SCALES:
+            for fc in cutoffs:
+                extra = [f"disturbance.scale={scale!r}"] + ([] if fc is None else [f"sensors.wrench_filter={fc!r}"])
+                pair = [_run(name, extra, **kw) for name in (f"uarm2-under-{law}", f"uarm2-under-{law}-nosqueeze")]
+                if any(p is None for p in pair):
+                    continue
+                t_r = pair[0].scenario.t_r
+                meas = [performance_indexes(measured_arrays(p.arrays), t_r=t_r).E_h_oS for p in pair]
+                filt.append(SqueezeFilterPoint(law, fc, scale, pair[0].indexes.E_h_oS, pair[1].indexes.E_h_oS,
+                                               meas[0], meas[1]))
+
+    # encoders and filtered finite-difference velocities
+    sensor_points = []
+    trio = ("uarm2-under-lpv", "uarm2-under-game", "uarm2-under-hybrid")
+    for counts, fv in sensor_settings:
+        extra = [] if counts is None else [f"sensors.encoder_counts={counts}", f"sensors.velocity_filter={fv!r}"]
+        runs = {name: (ours.get(name) if not extra else None) for name in trio}
+        for name in trio:
+            if runs[name] is None:
+                res = _run(name, extra, **kw)
+                runs[name] = None if res is None else _values(res)
+        if any(v is None for v in runs.values()):
+            continue
+        hinf = [runs["uarm2-under-lpv"], runs["uarm2-under-game"]]
+        found = evaluate_findings({**ours, **runs}, FITTED_NUMBERS)
+        sensor_points.append(SensorPoint(
+            counts, fv, runs, runs["uarm2-under-hybrid"].E_tau / np.mean([h.E_tau for h in hinf]) - 1,
+            runs["uarm2-under-hybrid"].E_h_oS / np.mean([h.E_h_oS for h in hinf]) - 1,
+            found["hybrid_costs_more"].holds, found["game_tracks_best"].holds))
+
+    # friction at the passive joint
+    variants = []
+    residual = float(FRICTION_CALIBRATION["residual_coulomb"])
+    under = [n for n in PAPER_CASE_NAMES if n.startswith("uarm2-under-")]
+    for label, value in (("the plant's, as every joint (default)", None), ("the residual only", residual),
+                         ("none", 0.0)):
+        values = dict(ours)
+        if value is not None:
+            extra = [f"plant.passive_coulomb={value!r}", f"plant.passive_viscous={VISCOUS_PER_COULOMB * value!r}"]
+            for name in under:
+                res = _run(name, extra, **kw)
+                if res is None:
+                    values.pop(name, None)
+                else:
+                    values[name] = _values(res)
+        count, total, _ = within_factor(values, PREDICTED_NUMBERS)
+        found = evaluate_findings(values, FITTED_NUMBERS)
+        variants.append(PassiveFrictionVariant(label, value, values, (count, total),
+                                               {k: f.holds for k, f in found.items()}))
+
     gain = None
-    game = by_name.get("uarm2-full-game")
-    if game is not None and isinstance(game.result.synthesis, GameTheoryRecord):
-        sol = game.result.synthesis.solution
-        task = game.result.trajectory
+    if ref is not None and isinstance(ref.result.synthesis, GameTheoryRecord):
+        sol = ref.result.synthesis.solution
+        task = ref.result.trajectory
         mid = len(task.t) // 2
-        dyn = reduced_dynamics(chain_terms(game.result.nominal, task.x_o_des[mid], task.dx_o_des[mid]))
+        dyn = reduced_dynamics(chain_terms(ref.result.nominal, task.x_o_des[mid], task.dx_o_des[mid]))
         K = np.linalg.solve(dyn.M, np.linalg.solve(sol.T11, np.linalg.solve(sol.R, sol.T12)))
-        eig = np.sort(np.linalg.eigvals(K).real)
-        gain = tuple(float(e) for e in eig)
+        gain = tuple(float(e) for e in np.sort(np.linalg.eigvals(K).real))
     hybrid = by_name.get("uarm2-under-hybrid")
     kp = None
     if hybrid is not None:
         syn = hybrid.result.synthesis
         kp = float(np.max(syn.kp)) if isinstance(syn, PdRecord) else float("nan")
-    return Diagnostics(cut, gain, kp)
+    return Diagnostics(separability, tuple(sweep), tuple(filt), tuple(sensor_points), tuple(variants), gain, kp)
 
 
 __all__ += ["FINDINGS"]

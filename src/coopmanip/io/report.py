@@ -12,11 +12,12 @@ Layout of ``DIR`` (written atomically, like a run directory):
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 from pathlib import Path
 from typing import Any
 
-from coopmanip.experiments.reference import FINDINGS, PAPER_CASES
+from coopmanip.experiments.reference import FINDINGS, FITTED_NUMBERS, PAPER_CASES, PREDICTED_NUMBERS, within_factor
 from coopmanip.experiments.reproduce import Reproduction
 from coopmanip.experiments.scenario import (
     DEFAULT_COMPENSATION_COULOMB,
@@ -85,37 +86,135 @@ def _friction_text(rep: Reproduction) -> list[str]:
     return lines
 
 
+def _count_text(rep: Reproduction) -> list[str]:
+    ours = {c.name: c.values for c in rep.cases if c.values is not None}
+    count, total, misses = within_factor(ours, PREDICTED_NUMBERS)
+    labels = {"L2_x": "L2[x̃]", "E_tau": "E[τ]", "E_h_oS": "E[h_oS]"}
+    lines = ["## The predicted numbers", "",
+             f"**{count} of the {total} predicted numbers are within a factor of two of the paper's** (every reported "
+             "index except the reference case's, the four \"≈ Table III\" ones included; the reference case's two "
+             "fitted numbers are matched by construction and its E[h_oS] is a prediction shown in the table)."]
+    if misses:
+        lines.append("Outside a factor of two: " + "; ".join(
+            f"{name} {labels[idx]} ({'no result' if r is None else f'{r:.2f}×'})" for name, idx, r in misses) + ".")
+    return lines + [""]
+
+
+def _ranges(points: list[tuple[float, bool | None]]) -> str:
+    """The ω_n values of a sweep where a relation holds, as ranges of consecutive sweep points."""
+    runs, current = [], []
+    for w, holds in points:
+        if holds:
+            current.append(w)
+        elif current:
+            runs.append(current)
+            current = []
+    if current:
+        runs.append(current)
+    if not runs:
+        return "at none of the swept gains"
+    return "at " + ", ".join(f"ω_n = {r[0]:g} rad/s" if len(r) == 1 else f"ω_n = {r[0]:g}–{r[-1]:g} rad/s"
+                             for r in runs)
+
+
 def _why_text(rep: Reproduction) -> list[str]:
-    """Why a finding that does not hold in our runs differs, from measured numbers."""
+    """Measurements behind the findings that do not hold, from extra runs (no tuning)."""
     d = rep.diagnostics
     if d is None:
         return []
-    lines = ["## Why some results differ from the paper's", "",
-             "The simulation is not the real robot: its friction is an assumption fitted to one number, its sensors "
-             "are ideal, and its only unmodelled dynamics are the parameter error of the scenario. The measurements "
-             "below, taken from extra runs and from the designs, show where that matters.", ""]
-    sq = rep.ours.get("squeeze_cuts_3x")
-    if d.squeeze_cut_without_disturbance:
-        ratios = ", ".join(f"{law} {r:.2f}×" for law, r in d.squeeze_cut_without_disturbance.items())
-        lines.append(f"- Squeeze control: with the paper's 2–3 Hz joint disturbances switched off, E[h_oS] without / "
-                     f"with squeeze control is {ratios}. With them on, most of the squeeze in the simulation is the "
-                     "direct response to those disturbances, far above the bandwidth of the integral law "
-                     "(K_i = 0.9 s⁻¹, about 0.14 Hz), which removes only the slow part"
-                     + (" (compare the squeeze figures)." if sq is None or not sq.holds else "."))
+    verdict = {True: "yes", False: "no", None: "–"}
+    lines = ["## Why some results differ from the paper's: measurements", "",
+             "The simulation is not the real robot: its friction is fitted to two numbers, its sensors are ideal "
+             "unless set otherwise, and its only other unmodelled dynamics are the parameter error of the scenario. "
+             "The extra runs below change one unpublished quantity at a time; none of them changes the defaults.", ""]
+    if d.separability:
+        e = d.separability
+        lines += ["**The two fitted levels are nearly separable** (elasticities d ln index / d ln level at the fit, "
+                  "10 % steps, reference case):", "",
+                  "| | compensated level | residual |", "|---|---:|---:|",
+                  f"| L2[x̃] | {e.get('L2_x/compensated', float('nan')):.3f} | {e.get('L2_x/residual', float('nan')):.3f} |",
+                  f"| E[τ] | {e.get('E_tau/compensated', float('nan')):.3f} | {e.get('E_tau/residual', float('nan')):.3f} |",
+                  ""]
+    if d.hybrid_sweep:
+        lines += ["**The hybrid baseline's gains** (refs 7–8 do not publish them; the bundled case has ω_n = 10 rad/s). "
+                  "Computed torque K_p = ω_n², K_d = 2ω_n, everything else unchanged; excess over the mean of the two "
+                  "underactuated H∞ runs:", "",
+                  "| ω_n (rad/s) | K_p (s⁻²) | L2[x̃] | E[τ] (N m s) | E[h_oS] (N s) | E[τ] excess | E[h_oS] excess | "
+                  "game tracks best | hybrid spends ~70 % more |",
+                  "|---:|---:|---:|---:|---:|---:|---:|---|---|"]
+        for p in d.hybrid_sweep:
+            lines.append(f"| {p.omega_n:g} | {p.omega_n ** 2:g} | {p.values.L2_x:.4g} | {p.values.E_tau:.4g} | "
+                         f"{p.values.E_h_oS:.4g} | {100 * p.tau_excess:+.0f} % | {100 * p.squeeze_excess:+.0f} % | "
+                         f"{verdict[p.game_tracks_best]} | {verdict[p.hybrid_costs_more]} |")
+        sweep = d.hybrid_sweep
+        lines += ["", f"*Game theory tracks best* holds {_ranges([(p.omega_n, p.game_tracks_best) for p in sweep])}; "
+                  "*the hybrid spends ~70 % more torque and ~40 % more squeeze* holds "
+                  f"{_ranges([(p.omega_n, p.hybrid_costs_more) for p in sweep])} (its torque part alone, E[τ] +35 % "
+                  f"to +140 %, {_ranges([(p.omega_n, 0.35 <= p.tau_excess <= 1.40) for p in sweep])}).", ""]
+    if d.squeeze_filter:
+        lines += ["**Squeeze control against the wrench-sensor filter and the disturbance.** E[h_oS] with / without "
+                  "squeeze control (underactuated), from the plant's wrenches and from the measured (filtered) ones "
+                  "as a laboratory computes it; the filter also feeds the squeeze law:", "",
+                  "| law | τ_d scale | wrench filter | plant: on | off | cut | measured: on | off | cut |",
+                  "|---|---:|---|---:|---:|---:|---:|---:|---:|"]
+        for p in d.squeeze_filter:
+            fc = "none" if p.cutoff is None else f"{p.cutoff:g} Hz"
+            lines.append(f"| {p.law} | {p.disturbance:g} | {fc} | {p.plant_on:.4g} | {p.plant_off:.4g} | "
+                         f"{p.plant_cut:.2f}× | {p.measured_on:.4g} | {p.measured_off:.4g} | {p.measured_cut:.2f}× |")
+        lines += ["", "The paper's cut is 3.6× (quasi-LPV) and 2.3× (game theory). The integral law (K_i = 0.9 s⁻¹, "
+                  "about 0.14 Hz) removes only the slow squeeze; the squeeze the 2–3 Hz joint disturbances excite "
+                  "directly is left, so the cut grows when the disturbance is off and, in the measured index, when "
+                  "the sensor filter hides it.", ""]
+    if d.sensors:
+        lines += ["**Encoders and velocity estimation.** The underactuated runs with encoders of finite resolution "
+                  "and joint velocities by filtered finite differences (the calibration unchanged; indexes from the "
+                  "plant). The stiff hybrid law turns the velocity estimate's quantisation noise into torque far more "
+                  "than the soft H∞ laws do:", "",
+                  "| encoder (counts/rev) | velocity filter | LPV L2 / E[τ] | game L2 / E[τ] | hybrid L2 / E[τ] / E[h_oS] "
+                  "| hybrid E[τ] excess | E[h_oS] excess | hybrid spends ~70 % more | game tracks best |",
+                  "|---|---|---|---|---|---:|---:|---|---|"]
+        for p in d.sensors:
+            enc = "exact" if p.encoder_counts is None else f"{p.encoder_counts}"
+            vf = "velocity sensor" if p.velocity_cutoff is None else f"{p.velocity_cutoff:g} Hz"
+            lp, gm, hy = (p.values[n] for n in ("uarm2-under-lpv", "uarm2-under-game", "uarm2-under-hybrid"))
+            lines.append(f"| {enc} | {vf} | {lp.L2_x:.4g} / {lp.E_tau:.4g} | {gm.L2_x:.4g} / {gm.E_tau:.4g} | "
+                         f"{hy.L2_x:.4g} / {hy.E_tau:.4g} / {hy.E_h_oS:.4g} | {100 * p.tau_excess:+.0f} % | "
+                         f"{100 * p.squeeze_excess:+.0f} % | {verdict[p.hybrid_costs_more]} | "
+                         f"{verdict[p.game_tracks_best]} |")
+        lines += ["", "The UArm II's encoder resolution is not published; the bundled cases keep ideal sensors. With "
+                  "realistic encoders the reference case's E[τ] also moves, so a calibration with those sensors would "
+                  "fit other levels: the rows show the mechanism, not a calibrated alternative.", ""]
+    if d.passive_friction:
+        names = [f.key for f in FINDINGS]
+        lines += ["**Friction at the passive joint** (unpublished; the default gives it the plant's friction of every "
+                  "joint, the motor being off, and no compensation): the underactuated cases re-run with another "
+                  "value, everything else unchanged:", "",
+                  "| passive-joint friction | within 2× | " + " | ".join(f.statement for f in FINDINGS) + " |",
+                  "|---|---:|" + "---|" * len(FINDINGS)]
+        for v in d.passive_friction:
+            value = "" if v.coulomb is None else f" ({v.coulomb:.4g} N m)"
+            lines.append(f"| {v.label}{value} | {v.within[0]} of {v.within[1]} | "
+                         + " | ".join(verdict[v.findings.get(k)] for k in names) + " |")
+        lines.append("")
     if d.game_position_gain is not None:
         eig = ", ".join(f"{g:.3g}" for g in d.game_position_gain)
         text = ("- Position gains: eq. (25) with the paper's weights in SI units commands an acceleration per unit of "
                 f"position error whose eigenvalues at mid-path are {eig} s⁻² (M̄⁻¹T11⁻¹R⁻¹T12; the largest is mostly "
                 "the light object's rotation)")
         if d.hybrid_kp is not None:
-            text += (f", the hybrid baseline's PD law {d.hybrid_kp:g} s⁻². The hybrid's gains of refs 7–8 are not "
-                     "published; ours are stiffer in translation, so our hybrid tracks better than game theory and spends less "
-                     "extra torque than the paper's")
-        lines.append(text + ".")
-    lines += ["- Torque level: E[τ] is 3–5× below the measurements in every case. The friction was fitted to the "
-              "reference case's tracking index (the fit note above); the real robot spent torque that this plant "
-              "does not model.", ""]
+            text += f", the bundled hybrid's K_p {d.hybrid_kp:g} s⁻²"
+        lines += [text + ".", ""]
     return lines
+
+
+def _gamma_text(rep: Reproduction) -> list[str]:
+    notes = {c.result.synthesis.solution.gamma_note() for c in rep.cases
+             if c.result is not None and isinstance(c.result.synthesis, GameTheoryRecord)}
+    if not notes:
+        return []
+    return ["## γ of the game-theory law", "",
+            *(f"Game theory: {n}. The γ = 4 of Table II and III is therefore a label of the design, not a "
+              "parameter of these runs." for n in sorted(notes)), ""]
 
 
 def _fmt(value, spec="{:.4g}") -> str:
@@ -141,7 +240,8 @@ def render_report(rep: Reproduction, *, command: str | None = None) -> str:
 
     out += ["## Indexes: ours beside the paper's", "",
             "Paper: measured on the real robot, averages of 5 runs (SPEC §3). Ours: one simulated run. "
-            "Ratio = ours / paper. ≈: the paper gives this value only as \"close to Table III\".", ""]
+            "Ratio = ours / paper, in bold outside a factor of two; (fit): a fitted number. ≈: the paper gives "
+            "this value only as \"close to Table III\".", ""]
     head = "| case | configuration | controller |"
     rule = "|---|---|---|"
     for _, label, _ in _INDEXES:
@@ -153,15 +253,23 @@ def render_report(rep: Reproduction, *, command: str | None = None) -> str:
         for key, _, spec in _INDEXES:
             cell = row[key]
             approx = "≈ " if cell["paper_approximate"] else ""
-            line += f" {_fmt(cell['ours'], spec)} | {approx}{_fmt(cell['paper'], '{:g}')} | {_fmt(cell['ratio'], '{:.2f}')} |"
+            ratio = cell["ratio"]
+            shown = _fmt(ratio, "{:.2f}")
+            if (row["case"], key) in FITTED_NUMBERS:
+                shown += " (fit)"
+            elif ratio is not None and not 0.5 <= ratio <= 2.0:
+                shown = f"**{shown}**"
+            line += f" {_fmt(cell['ours'], spec)} | {approx}{_fmt(cell['paper'], '{:g}')} | {shown} |"
         validity = row["lpv_validity"]
         line += f" {'–' if validity is None else ('yes' if validity else '**no**')} |"
         out.append(line)
     out.append("")
 
+    out += _count_text(rep)
     out += ["## Findings (SPEC §3)", "",
             "Each finding is decided from the numbers by the stated criterion, on our runs and, as a check of the "
-            "criterion, on the paper's own numbers.", "",
+            "criterion, on the paper's own numbers. On our runs a relation that uses a fitted number is shown but "
+            "not counted: no finding is decided by a fitted number.", "",
             "| finding | criterion | ours | our numbers | paper's numbers |", "|---|---|---|---|---|"]
     for f in FINDINGS:
         mine, theirs = rep.ours[f.key], rep.paper[f.key]
@@ -170,6 +278,7 @@ def render_report(rep: Reproduction, *, command: str | None = None) -> str:
     out.append("")
 
     out += _why_text(rep)
+    out += _gamma_text(rep)
 
     if rep.failed:
         out += ["## Failed cases", ""]
@@ -188,7 +297,8 @@ def render_report(rep: Reproduction, *, command: str | None = None) -> str:
                      f"certificate {'passed' if syn.synthesis.certificate.passed else 'FAILED'}; "
                      f"ρ/ν check {'passed' if c.result.validity['ok'] else 'FAILED'}")
         elif isinstance(syn, GameTheoryRecord):
-            extra = f"; γ = {syn.gamma:g}, eq. (27) residual {syn.solution.riccati_residual:.1e}"
+            extra = (f"; γ = {syn.gamma:g} (drops out of the loop)" if syn.solution.gamma_drops_out
+                     else f"; γ = {syn.gamma:g}") + f", eq. (27) residual {syn.solution.riccati_residual:.1e}"
         out.append(f"- [`{c.name}`]({c.name}/summary.json): {c.wall_s:.1f} s{extra}; figures in `{c.name}/figures/`")
     out.append("")
     return "\n".join(out)
@@ -243,10 +353,12 @@ def write_reproduction(rep: Reproduction, out_dir: Path, *, overwrite: bool = Fa
             "quick": rep.quick,
             "overrides": list(rep.overrides),
             "friction_calibration": FRICTION_CALIBRATION,
+            "within_factor_two": dict(zip(("count", "total"), within_factor(
+                {c.name: c.values for c in rep.cases if c.values is not None}, PREDICTED_NUMBERS)[:2])),
             "cases": table_rows(rep),
             "findings": {f.key: {"statement": f.statement, "criterion": f.criterion,
                                  "ours": to_jsonable(vars(rep.ours[f.key])),
                                  "paper": to_jsonable(vars(rep.paper[f.key]))} for f in FINDINGS},
-            "diagnostics": None if rep.diagnostics is None else to_jsonable(vars(rep.diagnostics)),
+            "diagnostics": None if rep.diagnostics is None else to_jsonable(dataclasses.asdict(rep.diagnostics)),
         })
     return out_dir, warnings
