@@ -316,3 +316,29 @@ def test_measured_indexes_of_a_run_with_ideal_sensors_are_close_to_the_plants():
     assert lab.E_tau == plant.E_tau  # the commanded torque either way
     assert lab.L2_x == pytest.approx(plant.L2_x, rel=1e-6)  # ideal encoders: the same object state
     assert lab.E_h_oS == pytest.approx(plant.E_h_oS, rel=0.02)  # the wrench under the previous torque
+
+
+def test_campaign_rows_replay_with_the_sensor_model_and_measured_indexes(tmp_path):
+    """A campaign of a scenario with encoders, filters and measured indexes: each row is its sample's
+    single run (the same sensor model), its indexes computed from the measured signals."""
+    import pyarrow.parquet as pq
+
+    from coopmanip.campaign.runner import campaign_inputs, run_campaign, sample_case
+    from coopmanip.campaign.uncertainty import DEFAULT_UNCERTAINTY, parse_uncertainty
+    from coopmanip.experiments.scenario import load_scenario
+
+    sc = load_scenario("uarm2-under-game", ["simulation.duration=0.2", "sensors.encoder_counts=16384",
+                                            "sensors.velocity_filter=40", "sensors.wrench_filter=8",
+                                            "sensors.indexes_from=measured"])
+    inputs = campaign_inputs(sc)
+    assert inputs.measured_indexes and inputs.sensor_model == RIG_SENSORS
+    spec = parse_uncertainty(DEFAULT_UNCERTAINTY)
+    result = run_campaign(inputs, spec, samples=3, seed=5, out_dir=tmp_path / "c", chunk_size=3, scheduler="inline")
+    rows = pq.read_table(result.results).to_pylist()
+    for i in (0, 2):
+        case = sample_case(inputs, spec, 5, i)
+        traj = simulate(case.plant, inputs.controller, inputs.duration, sensors=case.sensors,
+                        sensor_model=case.sensor_model, seed=case.noise_seed)
+        ix = performance_indexes(measured_arrays(traj.arrays()), t_r=inputs.t_r)
+        for name in ("L2_x", "E_tau", "E_h_oS"):
+            assert rows[i][name] == pytest.approx(getattr(ix, name), rel=1e-12), name

@@ -93,7 +93,7 @@ from coopmanip.kernels.pack import from_blocks, make_horizon, pack_disturbances,
 from coopmanip.model.system import CooperativeSystem
 from coopmanip.plant import Plant, WindowedSineDisturbance
 from coopmanip.presets import PAPER_RATE_BOUND, PAPER_RHO_BOUND
-from coopmanip.simulation import SensorNoise
+from coopmanip.simulation import SensorModel, SensorNoise
 
 __all__ = [
     "CampaignError",
@@ -163,6 +163,8 @@ class CampaignInputs:
     substeps: int = 1
     max_speed: float = 50.0
     scenario: dict | None = field(default=None, compare=False)
+    sensor_model: SensorModel = SensorModel()  # encoder resolution and filters, the same in every sample
+    measured_indexes: bool = False  # indexes from the measured signals (sensors.indexes_from = "measured")
 
 
 def campaign_inputs(scenario) -> CampaignInputs:
@@ -174,7 +176,7 @@ def campaign_inputs(scenario) -> CampaignInputs:
     and the base truth, the scenario's plant. Raises the builder's errors
     (``TaskPathError``, ``SynthesisError``, ``ScenarioError``) with their messages.
     """
-    from coopmanip.experiments.build import build_experiment
+    from coopmanip.experiments.build import build_experiment, build_sensor_model
     from coopmanip.experiments.synthesis import lpv_bounds
 
     experiment = build_experiment(scenario)
@@ -186,6 +188,7 @@ def campaign_inputs(scenario) -> CampaignInputs:
         dt=scenario.simulation.dt, duration=scenario.duration, t_r=scenario.t_r,
         sensors=SensorNoise(q=s.q, dq=s.dq, h=s.h), name=scenario.name or "campaign",
         rho_bound=tuple(map(float, rho)), rate_bound=tuple(map(float, rate)), scenario=scenario.resolved(),
+        sensor_model=build_sensor_model(scenario), measured_indexes=s.indexes_from == "measured",
     )
 
 
@@ -209,6 +212,7 @@ class ChunkJob:
     controller: ControllerArrays
     horizon: Horizon
     threads: int | None = None  # threads for the blocks of a chunk; None: the CPU count
+    sensor_model: tuple[float, float, float] = (0.0, 0.0, 0.0)  # SensorModel.coefficients(dt)
 
     @property
     def m(self) -> int:
@@ -232,7 +236,7 @@ class ChunkJob:
         arrays = [*_leaves(self.nominal), *_leaves(self.controller), *_leaves(self.horizon),
                   *_leaves(pack_systems([self.base_system])),
                   *_leaves(pack_disturbances([self.base_disturbance], self.base_system.n_q)),
-                  np.asarray(self.base_sensors, float)]
+                  np.asarray(self.base_sensors, float), np.asarray(self.sensor_model, float)]
         for a in arrays:
             a = np.ascontiguousarray(a)
             h.update(str((a.dtype.str, a.shape)).encode())
@@ -294,12 +298,13 @@ def chunk_job(inputs: CampaignInputs, uncertainty: UncertaintySpec, seed: int, *
     q0 = Plant(system).initial_state(x0).q  # elbow-branch hint; each plant solves its own joints
     horizon = make_horizon(dt=dt, steps=steps, r_steps=r_steps, substeps=int(inputs.substeps),
                            max_speed=float(inputs.max_speed), rho_bound=inputs.rho_bound,
-                           rate_bound=inputs.rate_bound, x0=x0, q0=q0)
+                           rate_bound=inputs.rate_bound, x0=x0, q0=q0, measured_indexes=inputs.measured_indexes)
     s = inputs.sensors
     return ChunkJob(
         uncertainty=uncertainty, seed=int(seed), base_system=system, base_disturbance=dist,
         base_sensors=(float(s.q), float(s.dq), float(s.h)), nominal=pack_systems([ctrl.system] * BLOCK),
         controller=ctrl.pack(), horizon=horizon, threads=threads,
+        sensor_model=tuple(float(c) for c in inputs.sensor_model.coefficients(dt)),
     )
 
 
@@ -348,7 +353,7 @@ def pack_rows(job: ChunkJob, table: pa.Table) -> tuple[SystemArrays, Disturbance
         disturbances.append(disturbance)
         sigmas.append(sensor_sigmas(row, job.base_sensors))
     return (pack_systems(systems), pack_disturbances(disturbances, job.base_system.n_q),
-            pack_sensors(sigmas, table.column("noise_seed").to_numpy()))
+            pack_sensors(sigmas, table.column("noise_seed").to_numpy(), job.sensor_model))
 
 
 def run_chunk(job: ChunkJob, start: int, stop: int) -> pa.Table:
@@ -371,12 +376,13 @@ def run_chunk(job: ChunkJob, start: int, stop: int) -> pa.Table:
 @dataclass(frozen=True)
 class SampleCase:
     """One campaign sample as a single run: ``simulate(plant, controller, duration,
-    sensors=sensors, seed=noise_seed)`` reproduces its row."""
+    sensors=sensors, sensor_model=sensor_model, seed=noise_seed)`` reproduces its row."""
 
     plant: Plant
     sensors: SensorNoise
     noise_seed: int
     row: dict
+    sensor_model: SensorModel = SensorModel()
 
 
 def sample_case(inputs: CampaignInputs, uncertainty: UncertaintySpec, seed: int, sample: int) -> SampleCase:
@@ -387,7 +393,7 @@ def sample_case(inputs: CampaignInputs, uncertainty: UncertaintySpec, seed: int,
     s = inputs.sensors
     q, dq, h = sensor_sigmas(row, (s.q, s.dq, s.h))
     plant = Plant(system, disturbance=disturbance, substeps=inputs.substeps, max_speed=inputs.max_speed)
-    return SampleCase(plant, SensorNoise(q=q, dq=dq, h=h), int(row["noise_seed"]), row)
+    return SampleCase(plant, SensorNoise(q=q, dq=dq, h=h), int(row["noise_seed"]), row, inputs.sensor_model)
 
 
 # --- files ------------------------------------------------------------------------------------
