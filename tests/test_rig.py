@@ -48,7 +48,8 @@ NOISE = SensorNoise(q=1e-5, dq=1e-3, h=1e-2)
 
 def _game_law():
     """The paper's game-theory weights (§6.1)."""
-    return GameTheoryLaw(solve_game_theory(gamma=4.0, Q1=np.eye(3), Q2=10 * np.eye(3), Q12=np.zeros((3, 3)), R=np.eye(3)))
+    return GameTheoryLaw(solve_game_theory(gamma=4.0, Q1=np.eye(3), Q2=10 * np.eye(3), Q12=np.zeros((3, 3)),
+                                           R=np.eye(3)))
 
 
 def _with_arms(system, **fields):

@@ -269,7 +269,8 @@ def test_calibration_recovers_known_levels_from_a_target_the_model_produced():
     fit = calibrate_friction(scenario=sc, targets=targets, upper=0.01, xtol=1e-10, min_path_fraction=0.0)
     assert fit.compensated_coulomb == pytest.approx(truth[0], rel=1e-4)
     assert fit.residual_coulomb == pytest.approx(truth[1], rel=1e-4)
-    assert fit.L2_x == pytest.approx(targets["L2_x"], rel=1e-6) and fit.E_tau == pytest.approx(targets["E_tau"], rel=1e-6)
+    assert fit.L2_x == pytest.approx(targets["L2_x"], rel=1e-6)
+    assert fit.E_tau == pytest.approx(targets["E_tau"], rel=1e-6)
     assert len(fit.evaluations) >= 4 and fit.duration == 1.0
     text = calibration_toml(fit)
     assert "fitted by coopmanip calibrate on" in text and 'fitted = ["L2_x", "E_tau"]' in text

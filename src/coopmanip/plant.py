@@ -8,7 +8,8 @@ wrenches ``h`` are solved together from the constrained equations (eq. 4 with
     [Φ    0] [h ] = [−Φ̇ θ̇                       ].
 
 ``τ_a`` is the torque the actuators deliver for the commanded ``τ`` (an optional
-deadzone per joint, :func:`actuator_torque`). The chain of non-redundant arms has the object's n DOF (3 in the plane, 6 in space),
+deadzone per joint, :func:`actuator_torque`). The chain of non-redundant arms has the
+object's n DOF (3 in the plane, 6 in space),
 so the integrated state is ``(x_o, ẋ_o)``; the joints follow from inverse kinematics
 on the branch held by continuity (closed form for the analytic planar arm, Newton's
 method seeded by the last ``q`` for URDF arms), and the loop closure is exact to

@@ -38,8 +38,9 @@ from coopmanip.model.system import SystemError_
 from coopmanip.plant import SimulationError
 from coopmanip.synthesis.errors import SynthesisError
 
-__all__ = ["CASE_ERRORS", "QUICK_OVERRIDES", "QUICK_GRIDS", "CaseOutcome", "Diagnostics", "HybridGainPoint", "SqueezeFilterPoint",
-           "PassiveFrictionVariant", "Reproduction", "reproduce", "case_overrides", "check_cases", "diagnose",
+__all__ = ["CASE_ERRORS", "QUICK_OVERRIDES", "QUICK_GRIDS", "CaseOutcome", "Diagnostics", "HybridGainPoint",
+           "SqueezeFilterPoint", "PassiveFrictionVariant", "Reproduction", "reproduce", "case_overrides", "check_cases",
+           "diagnose",
            "HYBRID_NATURAL_FREQUENCIES", "WRENCH_CUTOFFS", "DISTURBANCE_SCALES", "SENSOR_SETTINGS", "SensorPoint"]
 
 #: Failures that make one case fail and let the others run.
@@ -282,10 +283,9 @@ def diagnose(outcomes: Sequence[CaseOutcome], *, quick: bool, overrides: Sequenc
         c, total = float(np.max(comp.coulomb)), float(np.max(plant.coulomb))
         r = total - c
         step = 1.1
-        runs = {"compensated": _run("uarm2-full-game", [f"compensation.coulomb={step * c!r}",
-                                                        f"compensation.viscous={VISCOUS_PER_COULOMB * step * c!r}",
-                                                        f"plant.coulomb={step * c + r!r}",
-                                                        f"plant.viscous={VISCOUS_PER_COULOMB * (step * c + r)!r}"], **kw),
+        more_c = [f"compensation.coulomb={step * c!r}", f"compensation.viscous={VISCOUS_PER_COULOMB * step * c!r}",
+                  f"plant.coulomb={step * c + r!r}", f"plant.viscous={VISCOUS_PER_COULOMB * (step * c + r)!r}"]
+        runs = {"compensated": _run("uarm2-full-game", more_c, **kw),
                 "residual": _run("uarm2-full-game", [f"plant.coulomb={c + step * r!r}",
                                                      f"plant.viscous={VISCOUS_PER_COULOMB * (c + step * r)!r}"], **kw)}
         base = ref.result.indexes

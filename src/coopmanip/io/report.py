@@ -132,13 +132,14 @@ def _why_text(rep: Reproduction) -> list[str]:
         lines += ["**The two fitted levels are nearly separable** (elasticities d ln index / d ln level at the fit, "
                   "10 % steps, reference case):", "",
                   "| | compensated level | residual |", "|---|---:|---:|",
-                  f"| L2[x̃] | {e.get('L2_x/compensated', float('nan')):.3f} | {e.get('L2_x/residual', float('nan')):.3f} |",
-                  f"| E[τ] | {e.get('E_tau/compensated', float('nan')):.3f} | {e.get('E_tau/residual', float('nan')):.3f} |",
+                  *(f"| {label} | {e.get(idx + '/compensated', float('nan')):.3f} | "
+                    f"{e.get(idx + '/residual', float('nan')):.3f} |" for idx, label in (("L2_x", "L2[x̃]"),
+                                                                                        ("E_tau", "E[τ]"))),
                   ""]
     if d.hybrid_sweep:
-        lines += ["**The hybrid baseline's gains** (refs 7–8 do not publish them; the bundled case has ω_n = 10 rad/s). "
-                  "Computed torque K_p = ω_n², K_d = 2ω_n, everything else unchanged; excess over the mean of the two "
-                  "underactuated H∞ runs:", "",
+        lines += ["**The hybrid baseline's gains** (refs 7–8 do not publish them; the bundled case has "
+                  "ω_n = 10 rad/s). Computed torque K_p = ω_n², K_d = 2ω_n, everything else unchanged; excess over "
+                  "the mean of the two underactuated H∞ runs:", "",
                   "| ω_n (rad/s) | K_p (s⁻²) | L2[x̃] | E[τ] (N m s) | E[h_oS] (N s) | E[τ] excess | E[h_oS] excess | "
                   "game tracks best | hybrid spends ~70 % more |",
                   "|---:|---:|---:|---:|---:|---:|---:|---|---|"]
@@ -170,8 +171,9 @@ def _why_text(rep: Reproduction) -> list[str]:
                   "and joint velocities by filtered finite differences (the calibration unchanged; indexes from the "
                   "plant). The stiff hybrid law turns the velocity estimate's quantisation noise into torque far more "
                   "than the soft H∞ laws do:", "",
-                  "| encoder (counts/rev) | velocity filter | LPV L2 / E[τ] | game L2 / E[τ] | hybrid L2 / E[τ] / E[h_oS] "
-                  "| hybrid E[τ] excess | E[h_oS] excess | hybrid spends ~70 % more | game tracks best |",
+                  "| encoder (counts/rev) | velocity filter | LPV L2 / E[τ] | game L2 / E[τ] | "
+                  "hybrid L2 / E[τ] / E[h_oS] | hybrid E[τ] excess | E[h_oS] excess | hybrid spends ~70 % more | "
+                  "game tracks best |",
                   "|---|---|---|---|---|---:|---:|---|---|"]
         for p in d.sensors:
             enc = "exact" if p.encoder_counts is None else f"{p.encoder_counts}"

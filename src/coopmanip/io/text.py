@@ -227,7 +227,8 @@ def calibration_text(r: CalibrationResult) -> str:
     """``coopmanip calibrate``: the fitted levels, the reference case there, the line that names the fit."""
     return "\n".join([
         f"compensated friction: coulomb = {r.compensated_coulomb:.6g} N m, viscous = "
-        f"{r.viscous_per_coulomb * r.compensated_coulomb:.6g} N m s/rad (every active joint, the controller's estimate)",
+        f"{r.viscous_per_coulomb * r.compensated_coulomb:.6g} N m s/rad (every active joint, the controller's "
+        "estimate)",
         f"residual friction: coulomb = {r.residual_coulomb:.6g} N m (plant = {r.plant_coulomb:.6g} N m, viscous "
         f"{r.viscous_per_coulomb * r.plant_coulomb:.6g} N m s/rad, every joint)",
         f"reference case there: L2[x~] = {r.L2_x:.5g}, E[tau] = {r.E_tau:.5g} N m s, E[h_oS] = {r.E_h_oS:.5g} N s; "
