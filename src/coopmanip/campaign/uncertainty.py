@@ -261,8 +261,9 @@ class UncertaintySpec(BaseModel):
 
 
 #: Used when a scenario has no ``[uncertainty]`` table (an assumption, stated once here):
-#: arm links ±20 % each, object ±50 %, friction ±50 % per joint (the friction level is a
-#: calibration, SPEC §1), grasps ±2 mm and ±2°, disturbance amplitude ×[0.5, 2] and
+#: arm links ±20 % each, object ±50 %, friction ±50 % per joint (the plant's; the
+#: friction level is a calibration, SPEC §1, §6, and the controller's compensation
+#: keeps its estimate), grasps ±2 mm and ±2°, disturbance amplitude ×[0.5, 2] and
 #: phases anywhere. Sensor noise stays the scenario's.
 DEFAULT_UNCERTAINTY: dict[str, dict[str, Any]] = {
     "link_mass": {"dist": "uniform", "low": 0.8, "high": 1.2, "per": "link"},

@@ -4,7 +4,8 @@ Layout of ``DIR`` (written atomically, like a run directory):
 
 * ``report.md``: our indexes beside the paper's (SPEC §3) with the ratios
   ours/paper, each finding evaluated on our numbers and on the paper's, the
-  friction calibration (the one fitted number) and any failed case;
+  friction calibration (the two fitted numbers), the count of predictions within a
+  factor of two, the measured explanations and any failed case;
 * ``reproduce.json``: the same, as plain data;
 * ``<case>/``: each case's run directory (SPEC §4);
 * ``figures/``: comparisons across cases, when the figures module is available.
