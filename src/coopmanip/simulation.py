@@ -1,10 +1,29 @@
 """Closed-loop simulation: digital controller, sensors and the exact plant.
 
 The simulator owns all time-varying state: the plant state, the controller's
-squeeze integral and the held torque. At each control instant ``t_k = k·dt`` the
-sensors read the plant (joint encoders; wrench sensors see the wrench under the
-torque held so far), the controller computes ``τ_k``, and the plant integrates the
-exact closed-chain dynamics over ``[t_k, t_k + dt)`` with ``τ_k`` held.
+squeeze integral, the held torque and the sensors' filter states. At each control
+instant ``t_k = k·dt`` the sensors read the plant (joint encoders; wrench sensors see
+the wrench under the torque held so far), the controller computes ``τ_k``, and the
+plant integrates the exact closed-chain dynamics over ``[t_k, t_k + dt)`` with ``τ_k``
+held.
+
+**Sensors** (:class:`SensorModel`, :class:`SensorNoise`; ideal by default). Encoders of
+``encoder_counts`` counts per revolution give ``q_m = round(q / Δ) Δ``, ``Δ = 2π / counts``
+(:func:`quantize`, error at most half a count). Joint velocities come from the velocity
+sensor (the true ``q̇``) or, with ``velocity_cutoff`` f_v, from filtered finite differences
+of the encoder angles: ``u_k = (q_m,k − q_m,k−1) / dt`` (0 at the first instant) through
+the first-order low-pass ``y_k = y_{k−1} + α (u_k − y_{k−1})``, ``α = 1 − exp(−2π f dt)``
+(the pole of ``1 / (1 + s / 2πf)`` mapped exactly, DC gain 1; :func:`low_pass_alpha`,
+transfer functions :func:`low_pass_response`, :func:`velocity_response`). The wrench
+sensors' low-pass (``wrench_cutoff``) is the same filter started at the first sample.
+Gaussian noise (:class:`SensorNoise`) is added to the quantised angle, to the velocity
+estimate and to the wrench before its filter. Both engines run this arithmetic
+(:func:`measure`; the compiled loop's :func:`coopmanip.kernels.loop._measure`).
+
+Each run records, beside the plant's signals, what the laboratory measures: the object
+state the controller estimates from the encoders (``x_o_meas``, ``dx_o_meas``) and the
+squeeze part of the measured wrenches at that pose (``h_oS_meas``), from which
+:func:`measured_arrays` gives the indexes "as a laboratory must" compute them.
 """
 
 from __future__ import annotations
@@ -21,8 +40,9 @@ from coopmanip.forces import split_wrench
 from coopmanip.model.system import is_analytic_planar
 from coopmanip.plant import Plant, SimulationError
 
-__all__ = ["SensorNoise", "Trajectory", "simulate", "SimulationError", "MAX_RECORDING_BYTES", "recording_bytes",
-           "control_steps"]
+__all__ = ["SensorNoise", "SensorModel", "SensorState", "Trajectory", "simulate", "SimulationError", "quantize",
+           "low_pass_alpha", "low_pass_response", "velocity_response", "measure", "measured_arrays",
+           "MAX_RECORDING_BYTES", "recording_bytes", "control_steps"]
 
 
 @dataclass(frozen=True)
@@ -32,6 +52,89 @@ class SensorNoise:
     q: float = 0.0  # rad, encoders
     dq: float = 0.0  # rad/s, joint-velocity estimate
     h: float = 0.0  # N or N m, wrench sensors
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """Encoder resolution and sensor filters (module docstring); the defaults are ideal sensors."""
+
+    encoder_counts: int = 0  # counts per revolution; 0: the exact angle
+    velocity_cutoff: float | None = None  # Hz: q̇ by filtered finite differences; None: the velocity sensor
+    wrench_cutoff: float | None = None  # Hz: low-pass on the wrench sensors; None: unfiltered
+
+    def __post_init__(self) -> None:
+        if int(self.encoder_counts) != self.encoder_counts or self.encoder_counts < 0:
+            raise ValueError(f"sensors.encoder_counts: must be an integer ≥ 0, got {self.encoder_counts}")
+        for name in ("velocity_cutoff", "wrench_cutoff"):
+            f = getattr(self, name)
+            if f is not None and not (f > 0 and np.isfinite(f)):
+                raise ValueError(f"sensors.{name}: must be a frequency > 0 (Hz), got {f}")
+
+    @property
+    def encoder_step(self) -> float:
+        """Δ = 2π / counts (rad), 0 for the exact angle."""
+        return 2 * np.pi / self.encoder_counts if self.encoder_counts else 0.0
+
+    def coefficients(self, dt: float) -> tuple[float, float, float]:
+        """``(Δ, α_v, α_h)`` at sampling period ``dt``; a filter that is off has α = 0."""
+        a = lambda f: 0.0 if f is None else low_pass_alpha(f, dt)  # noqa: E731
+        return self.encoder_step, a(self.velocity_cutoff), a(self.wrench_cutoff)
+
+
+def quantize(q, step: float):
+    """The encoder reading of angle ``q``: ``round(q / Δ) Δ`` (halves up), ``q`` itself for ``Δ = 0``.
+
+    >>> float(quantize(0.0104, 0.001)), float(quantize(-0.0105, 0.001))
+    (0.01, -0.01)
+    """
+    q = np.asarray(q, dtype=float)
+    return np.floor(q / step + 0.5) * step if step > 0 else q
+
+
+def low_pass_alpha(cutoff: float, dt: float) -> float:
+    """``α = 1 − exp(−2π f_c dt)``: the discrete first-order low-pass ``y_k = y_{k−1} + α (u_k − y_{k−1})``
+    whose pole is that of ``1 / (1 + s / (2π f_c))`` sampled every ``dt`` (DC gain 1)."""
+    return float(-np.expm1(-2 * np.pi * cutoff * dt))
+
+
+def low_pass_response(alpha: float, f, dt: float):
+    """Frequency response of the low-pass at ``f`` (Hz): ``α / (1 − (1 − α) z⁻¹)``, ``z = e^{j2πf dt}``."""
+    zi = np.exp(-2j * np.pi * np.asarray(f, dtype=float) * dt)
+    return alpha / (1 - (1 - alpha) * zi)
+
+
+def velocity_response(alpha: float, f, dt: float):
+    """Response of the velocity estimate to the angle at ``f`` (Hz): ``(1 − z⁻¹)/dt · α/(1 − (1 − α) z⁻¹)``;
+    divided by ``j2πf`` it tends to 1 as ``f → 0`` (an exact differentiator at low frequency)."""
+    zi = np.exp(-2j * np.pi * np.asarray(f, dtype=float) * dt)
+    return (1 - zi) / dt * low_pass_response(alpha, f, dt)
+
+
+@dataclass(frozen=True)
+class SensorState:
+    """The sensors' filter states between two instants (held by the simulator)."""
+
+    q_prev: np.ndarray  # measured angle of the previous instant
+    dq_f: np.ndarray  # velocity filter
+    h_f: np.ndarray  # wrench filter
+
+
+def measure(coefficients, state: SensorState | None, dt: float, q, dq, h, noise=(0.0, 0.0, 0.0)):
+    """One instant of the sensors (module docstring): ``(q_m, q̇_m, h_m, next state)``.
+
+    ``coefficients`` = :meth:`SensorModel.coefficients`; ``state`` ``None`` at the first instant;
+    ``noise`` the Gaussian terms added to the angle, the velocity and the wrench (scalars or arrays).
+    """
+    step, av, ah = coefficients
+    nz_q, nz_dq, nz_h = noise
+    q_m = quantize(q, step) + nz_q
+    first = state is None
+    u = np.zeros_like(q_m) if first else (q_m - state.q_prev) / dt
+    y_v = np.zeros_like(q_m) if first else state.dq_f + av * (u - state.dq_f)
+    dq_m = (y_v if av > 0 else np.asarray(dq, float)) + nz_dq
+    h_raw = np.asarray(h, float) + nz_h
+    y_h = h_raw if first else state.h_f + ah * (h_raw - state.h_f)
+    return q_m, dq_m, (y_h if ah > 0 else h_raw), SensorState(q_m, y_v, y_h)
 
 
 @dataclass(frozen=True)
@@ -51,9 +154,23 @@ class Trajectory:
     h: np.ndarray  # (N, m, n) true wrenches under tau_k
     h_oS: np.ndarray  # (N, n m) true squeeze at the object's COM
     lam: np.ndarray  # (N, k) measured controlled squeeze components seen by the controller
+    x_o_meas: np.ndarray | None = None  # (N, n) object state estimated from the encoders
+    dx_o_meas: np.ndarray | None = None
+    h_oS_meas: np.ndarray | None = None  # (N, n m) squeeze part of the measured wrenches at that pose
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return dict(self.__dict__)
+        return {k: v for k, v in self.__dict__.items() if v is not None}
+
+
+def measured_arrays(arrays) -> dict[str, np.ndarray]:
+    """The arrays a laboratory computes its indexes from: ``x_o``, ``dx_o`` and ``h_oS`` replaced by
+    the measured ones (encoder estimate, measured wrenches); the commanded ``tau`` as recorded."""
+    missing = [k for k in ("x_o_meas", "dx_o_meas", "h_oS_meas") if k not in arrays]
+    if missing:
+        raise ValueError(f"trajectory: no measured signals ({', '.join(missing)}) to compute the indexes from")
+    out = dict(arrays)
+    out.update(x_o=arrays["x_o_meas"], dx_o=arrays["dx_o_meas"], h_oS=arrays["h_oS_meas"])
+    return out
 
 
 ENGINES = ("compiled", "reference")
@@ -65,6 +182,7 @@ def simulate(
     duration: float,
     *,
     sensors: SensorNoise = SensorNoise(),
+    sensor_model: SensorModel = SensorModel(),
     seed: int = 0,
     progress: Callable[[float], None] | None = None,
     engine: str = "compiled",
@@ -78,7 +196,8 @@ def simulate(
     spatial object held by URDF arms, the same equations through Pinocchio and the
     compiled chain algebra of :mod:`coopmanip.model.spatial_chain` (tested against the
     numpy modules). Both engines give the same trajectory to round-off for the same seed.
-    Raises :class:`SimulationError` (naming the time) if the run diverges.
+    ``sensors`` is the noise, ``sensor_model`` the encoder resolution and filters (module
+    docstring). Raises :class:`SimulationError` (naming the time) if the run diverges.
 
     An actuator fault is the plant's (``plant.fault``); ``switch`` is the controller's response
     to it (SPEC §7: from the switch instant the ``switch.after`` law acts, the squeeze
@@ -93,10 +212,10 @@ def simulate(
                 "engine='compiled': the compiled kernels model planar analytic arms (coopmanip.model.arm.Arm) "
                 "only; use engine='reference' for URDF arms or spatial systems"
             )
-        return _simulate_compiled(plant, controller, steps, sensors, seed, progress, switch)
+        return _simulate_compiled(plant, controller, steps, sensors, sensor_model, seed, progress, switch)
     if engine != "reference":
         raise ValueError(f"engine: {engine!r} is not one of {ENGINES}")
-    return _simulate_reference(plant, controller, steps, sensors, seed, progress, switch)
+    return _simulate_reference(plant, controller, steps, sensors, sensor_model, seed, progress, switch)
 
 
 #: The most memory (bytes) the arrays a run records may take: a run that needs more is refused before it starts
@@ -107,9 +226,9 @@ MAX_RECORDING_BYTES = 2**30
 
 def recording_bytes(steps: int, *, n: int, n_q: int, m: int) -> int:
     """Bytes of what a run of ``steps`` control steps holds per sample instant: the trajectory of SPEC §4
-    (t, x_o, x_o_des, dx_o, dx_o_des, q, dq, tau, tau_d, h, h_oS), the squeeze integral, the reference and
-    the sensor-noise table, float64."""
-    per_instant = 1 + 6 * n + 7 * n_q + 3 * m * n
+    (t, x_o, x_o_des, dx_o, dx_o_des, q, dq, tau, tau_applied, tau_d, h, h_oS), the measured object state
+    and squeeze, the squeeze integral, the reference and the sensor-noise table, float64."""
+    per_instant = 1 + 9 * n + 8 * n_q + 4 * m * n
     return 8 * (int(steps) + 1) * per_instant
 
 
@@ -145,7 +264,7 @@ def sensor_noise_arrays(sensors: SensorNoise, seed: int, steps: int, n_q: int):
     return sensors.q * Z[:, :n_q], sensors.dq * Z[:, n_q: 2 * n_q], sensors.h * Z[:, 2 * n_q:]
 
 
-def _simulate_compiled(plant, controller, steps, sensors, seed, progress, switch) -> Trajectory:
+def _simulate_compiled(plant, controller, steps, sensors, sensor_model, seed, progress, switch) -> Trajectory:
     from coopmanip.kernels.layout import STATUS_TEXT, IndexArrays, Recording
     from coopmanip.kernels.loop import run_lanes
     from coopmanip.controllers.faults import pack_recovery
@@ -159,14 +278,16 @@ def _simulate_compiled(plant, controller, steps, sensors, seed, progress, switch
                            rho_bound=np.ones(3), rate_bound=np.ones(3), x0=x0, q0=plant.initial_state(x0).q)
     nc = len(controller.controlled)
     rec = Recording(*(np.zeros((N, 3, 1)) for _ in range(2)), *(np.zeros((N, n_q, 1)) for _ in range(7)),
-                    np.zeros((N, max(nc, 1, len(switch.after.controlled) if switch else 0), 1)))
+                    np.zeros((N, max(nc, 1, len(switch.after.controlled) if switch else 0), 1)),
+                    np.zeros((N, 3, 1)), np.zeros((N, 3, 1)), np.zeros((N, n_q, 1)))
     out = IndexArrays(*(np.zeros(1) for _ in range(3)), np.zeros((3, 1)), np.zeros((3, 1)), np.zeros(1),
                       np.zeros(1, np.int64), np.zeros(1, np.int64))
     faults = pack_fault_lanes([plant.fault], [np.inf if switch is None else switch.time], dt)
     recovery = pack_recovery(controller, switch)
     run_lanes(pack_systems([system]), pack_systems([controller.system]), ctrl,
               pack_disturbances([plant.disturbance], n_q), True,
-              pack_sensors([[sensors.q, sensors.dq, sensors.h]], [seed]), horizon, 1, out, rec, faults, recovery)
+              pack_sensors([[sensors.q, sensors.dq, sensors.h]], [seed], sensor_model.coefficients(dt)), horizon, 1,
+              out, rec, faults, recovery)
     status, k = int(out.status[0]), int(out.fail_step[0])
     if status != 0:
         raise SimulationError(f"t = {k * dt:.4f} s: {STATUS_TEXT.get(status, 'unknown failure')}; the run diverged")
@@ -177,7 +298,8 @@ def _simulate_compiled(plant, controller, steps, sensors, seed, progress, switch
     arrays = {name: a[..., 0] for name, a in rec._asdict().items()}
     arrays["h"] = arrays["h"].reshape(N, m, 3)
     arrays["lam"] = arrays["lam"][:, :_lam_columns(controller, switch)]
-    return Trajectory(t=t, x_o_des=x_d, dx_o_des=dx_d, **arrays)
+    meas = {"x_o_meas": arrays.pop("x_m"), "dx_o_meas": arrays.pop("dx_m"), "h_oS_meas": arrays.pop("h_oS_m")}
+    return Trajectory(t=t, x_o_des=x_d, dx_o_des=dx_d, **arrays, **meas)
 
 
 def _lam_columns(controller: CooperativeController, switch: ControllerSwitch | None) -> int:
@@ -186,7 +308,7 @@ def _lam_columns(controller: CooperativeController, switch: ControllerSwitch | N
     return max(len(controller.controlled), len(switch.after.controlled) if switch is not None else 0)
 
 
-def _simulate_reference(plant, controller, steps, sensors, seed, progress, switch) -> Trajectory:
+def _simulate_reference(plant, controller, steps, sensors, sensor_model, seed, progress, switch) -> Trajectory:
     dt = controller.dt
     system = plant.system
     x0 = controller.task.reference(0.0)[0]
@@ -198,15 +320,19 @@ def _simulate_reference(plant, controller, steps, sensors, seed, progress, switc
     rec.update(q=np.zeros((N, n_q)), dq=np.zeros((N, n_q)), tau=np.zeros((N, n_q)), tau_d=np.zeros((N, n_q)))
     rec.update(tau_applied=np.zeros((N, n_q)), h=np.zeros((N, m, n)), h_oS=np.zeros((N, n * m)),
                lam=np.zeros((N, _lam_columns(controller, switch))))
+    rec.update(x_o_meas=np.zeros((N, n)), dx_o_meas=np.zeros((N, n)), h_oS_meas=np.zeros((N, n * m)))
     tau_held = np.zeros(n_q)  # what the actuators deliver over [t_k, t_k+1)
     law, k_switch = controller, (switch.step(dt) if switch is not None else -1)
     nz_q, nz_dq, nz_h = sensor_noise_arrays(sensors, seed, steps, n_q)
+    coefficients, sensor_state = sensor_model.coefficients(dt), None
     t_grid = np.arange(N) * dt
     x_d, dx_d, ddx_d = controller.task.reference(t_grid)  # the task at every control instant, at once
     for k in range(N):
         t = k * dt
         h_prev = plant.outputs(state, tau_held).h
-        q_m, dq_m, h_m = state.q + nz_q[k], state.dq + nz_dq[k], h_prev + nz_h[k].reshape(m, n)
+        q_m, dq_m, h_m, sensor_state = measure(coefficients, sensor_state, dt, state.q, state.dq, h_prev.reshape(-1),
+                                               (nz_q[k], nz_dq[k], nz_h[k]))
+        h_m = h_m.reshape(m, n)
         if k == k_switch:  # the fault detected: the underactuated law, the squeeze integral carried over
             law, integral = switch.after, switch.carry(controller, integral)
         out = law.step(Measurement(t, q_m, dq_m, h_m), integral, reference=(x_d[k], dx_d[k], ddx_d[k]))
@@ -219,6 +345,8 @@ def _simulate_reference(plant, controller, steps, sensors, seed, progress, switc
         rec["h"][k] = acc.h
         rec["h_oS"][k] = split_wrench(system, plant.object_wrenches(state, acc.h))[0]
         rec["lam"][k, : out.lam.size] = out.lam
+        rec["x_o_meas"][k], rec["dx_o_meas"][k] = out.x_o, out.dx_o
+        rec["h_oS_meas"][k] = split_wrench(law.system, law.object_wrenches(out.x_o, q_m, h_m))[0]
         if k < steps:
             state = plant.step(state, tau_held, dt)
         if progress is not None:

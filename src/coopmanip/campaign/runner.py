@@ -114,7 +114,7 @@ from coopmanip.kernels.pack import (
 from coopmanip.model.system import CooperativeSystem, SystemError_
 from coopmanip.plant import ActuatorFault, Plant, WindowedSineDisturbance
 from coopmanip.presets import PAPER_RATE_BOUND, PAPER_RHO_BOUND
-from coopmanip.simulation import SensorNoise
+from coopmanip.simulation import SensorModel, SensorNoise
 
 __all__ = [
     "CampaignError",
@@ -198,6 +198,8 @@ class CampaignInputs:
     fault: ActuatorFault | None = None
     detection_delay: float = 0.0
     switch: bool = True
+    sensor_model: SensorModel = SensorModel()  # encoder resolution and filters, the same in every sample
+    measured_indexes: bool = False  # indexes from the measured signals (sensors.indexes_from = "measured")
 
 
 def campaign_inputs(scenario) -> CampaignInputs:
@@ -210,7 +212,7 @@ def campaign_inputs(scenario) -> CampaignInputs:
     (``TaskPathError``, ``SynthesisError``, ``ScenarioError``) with their messages.
     """
     from coopmanip.controllers.design import schedule_indices
-    from coopmanip.experiments.build import build_experiment
+    from coopmanip.experiments.build import build_experiment, build_sensor_model
     from coopmanip.experiments.synthesis import lpv_bounds, lpv_schedule
 
     experiment = build_experiment(scenario)
@@ -231,6 +233,7 @@ def campaign_inputs(scenario) -> CampaignInputs:
         fault=experiment.plant.fault,
         detection_delay=scenario.faults[0].detection_delay if scenario.faults else 0.0,
         switch=scenario.faults[0].switch if scenario.faults else True,
+        sensor_model=build_sensor_model(scenario), measured_indexes=s.indexes_from == "measured",
     )
 
 
@@ -287,6 +290,7 @@ class ChunkJob:
     fault: tuple[float, float, int] | None = None
     switch: bool = True
     recoveries: tuple[FaultRecovery | None, ...] = ()
+    sensor_model: tuple[float, float, float] = (0.0, 0.0, 0.0)  # SensorModel.coefficients(dt)
 
     @property
     def m(self) -> int:
@@ -312,7 +316,7 @@ class ChunkJob:
                   *(a for r in self.recoveries if r is not None for a in _leaves(r)),
                   *_leaves(pack_systems([self.base_system])),
                   *_leaves(pack_disturbances([self.base_disturbance], self.base_system.n_q)),
-                  np.asarray(self.base_sensors, float)]
+                  np.asarray(self.base_sensors, float), np.asarray(self.sensor_model, float)]
         for a in arrays:
             a = np.ascontiguousarray(a)
             h.update(str((a.dtype.str, a.shape)).encode())
@@ -374,14 +378,14 @@ def chunk_job(inputs: CampaignInputs, uncertainty: UncertaintySpec, seed: int, *
     q0 = Plant(system).initial_state(x0).q  # elbow-branch hint; each plant solves its own joints
     horizon = make_horizon(dt=dt, steps=steps, r_steps=r_steps, substeps=int(inputs.substeps),
                            max_speed=float(inputs.max_speed), rho_bound=inputs.rho_bound,
-                           rate_bound=inputs.rate_bound, x0=x0, q0=q0)
+                           rate_bound=inputs.rate_bound, x0=x0, q0=q0, measured_indexes=inputs.measured_indexes)
     s = inputs.sensors
     fault, recoveries = _fault_plan(inputs, uncertainty)
     return ChunkJob(
         uncertainty=uncertainty, seed=int(seed), base_system=system, base_disturbance=dist,
         base_sensors=(float(s.q), float(s.dq), float(s.h)), nominal=pack_systems([ctrl.system] * BLOCK),
         controller=ctrl.pack(), horizon=horizon, threads=threads, fault=fault, switch=bool(inputs.switch),
-        recoveries=recoveries,
+        recoveries=recoveries, sensor_model=tuple(float(c) for c in inputs.sensor_model.coefficients(dt)),
     )
 
 
@@ -498,7 +502,7 @@ def pack_rows(job: ChunkJob, table: pa.Table) -> tuple[SystemArrays, Disturbance
             switches.append(t_f + delay if job.switch else np.inf)
     lanes = pack_fault_lanes(faults, switches, job.dt) if job.fault is not None else None
     return (pack_systems(systems), pack_disturbances(disturbances, job.base_system.n_q),
-            pack_sensors(sigmas, table.column("noise_seed").to_numpy()), lanes)
+            pack_sensors(sigmas, table.column("noise_seed").to_numpy(), job.sensor_model), lanes)
 
 
 def run_chunk(job: ChunkJob, start: int, stop: int) -> pa.Table:
@@ -521,13 +525,14 @@ def run_chunk(job: ChunkJob, start: int, stop: int) -> pa.Table:
 @dataclass(frozen=True)
 class SampleCase:
     """One campaign sample as a single run: ``simulate(plant, controller, duration,
-    sensors=sensors, seed=noise_seed, switch=switch)`` reproduces its row."""
+    sensors=sensors, sensor_model=sensor_model, seed=noise_seed, switch=switch)`` reproduces its row."""
 
     plant: Plant
     sensors: SensorNoise
     noise_seed: int
     row: dict
     switch: Any = None  # the controller's response to the sample's actuator fault, if any
+    sensor_model: SensorModel = SensorModel()
 
 
 def sample_case(inputs: CampaignInputs, uncertainty: UncertaintySpec, seed: int, sample: int) -> SampleCase:
@@ -538,7 +543,8 @@ def sample_case(inputs: CampaignInputs, uncertainty: UncertaintySpec, seed: int,
         job = sample_job(inputs, uncertainty, seed)
         row = draw(uncertainty, 1, seed, sample, arms=job.m, joints=job.joints_per_arm).to_pylist()[0]
         q, dq, h = sensor_sigmas(row, job.base_sensors)
-        return SampleCase(perturbed_plant(job, row), SensorNoise(q=q, dq=dq, h=h), int(row["noise_seed"]), row)
+        return SampleCase(perturbed_plant(job, row), SensorNoise(q=q, dq=dq, h=h), int(row["noise_seed"]), row,
+                          sensor_model=job.sensor_model)
     row = draw(uncertainty, 1, seed, sample, arms=inputs.system.m).to_pylist()[0]
     base = inputs.disturbance if inputs.disturbance is not None else _zero_disturbance(inputs.system.n_q)
     system, disturbance = apply(row, inputs.system, base)
@@ -552,7 +558,7 @@ def sample_case(inputs: CampaignInputs, uncertainty: UncertaintySpec, seed: int,
         fault = ActuatorFault(joint, t_f)
         switch = ControllerSwitch(recovery_controller(inputs.controller, joint), t_f + delay if inputs.switch else np.inf)
     plant = Plant(system, disturbance=disturbance, substeps=inputs.substeps, max_speed=inputs.max_speed, fault=fault)
-    return SampleCase(plant, SensorNoise(q=q, dq=dq, h=h), int(row["noise_seed"]), row, switch)
+    return SampleCase(plant, SensorNoise(q=q, dq=dq, h=h), int(row["noise_seed"]), row, switch, inputs.sensor_model)
 
 
 # --- files ------------------------------------------------------------------------------------

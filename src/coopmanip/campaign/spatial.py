@@ -55,7 +55,7 @@ from coopmanip.experiments.indexes import performance_indexes, tracking_error
 from coopmanip.model.objects import SpatialObject
 from coopmanip.model.system import CooperativeSystem
 from coopmanip.plant import Plant, SimulationError, WindowedSineDisturbance
-from coopmanip.simulation import SensorNoise, simulate
+from coopmanip.simulation import SensorModel, SensorNoise, measured_arrays, simulate
 
 __all__ = [
     "SampleJob",
@@ -235,6 +235,8 @@ class SampleJob:
     r_steps: int
     horizon: _Bounds
     threads: int | None = None  # unused: one sample runs on one core
+    sensor_model: SensorModel = SensorModel()  # encoder resolution and filters, the same in every sample
+    measured_indexes: bool = False  # indexes from the measured signals (sensors.indexes_from = "measured")
 
     @property
     def m(self) -> int:
@@ -318,7 +320,8 @@ def sample_job(inputs, uncertainty: UncertaintySpec, seed: int) -> SampleJob:
     s = inputs.sensors
     return SampleJob(uncertainty=uncertainty, seed=int(seed), controller=ctrl, base_system=system,
                      base_disturbance=inputs.disturbance, base_sensors=(float(s.q), float(s.dq), float(s.h)),
-                     steps=steps, r_steps=r_steps,
+                     steps=steps, r_steps=r_steps, sensor_model=inputs.sensor_model,
+                     measured_indexes=inputs.measured_indexes,
                      horizon=_Bounds(rho, rate, int(inputs.substeps), float(inputs.max_speed)))
 
 
@@ -364,7 +367,7 @@ def _failure(err: SimulationError, dt: float) -> tuple[int, float]:
 
 
 def _row_indexes(job: SampleJob, arrays: Mapping[str, np.ndarray]) -> dict[str, float]:
-    ix = performance_indexes(arrays, t_r=job.t_r)
+    ix = performance_indexes(measured_arrays(arrays) if job.measured_indexes else arrays, t_r=job.t_r)
     k = job.r_steps + 1  # samples t_0 … t_r
     err = tracking_error(arrays["x_o"][:k], arrays["x_o_des"][:k], arrays["dx_o"][:k], arrays["dx_o_des"][:k])
     n = arrays["x_o"].shape[1]
@@ -411,7 +414,8 @@ def run_sample_chunk(job: SampleJob, start: int, stop: int) -> pa.Table:
             cols[key].append(value)
         try:
             traj = simulate(perturbed_plant(job, row), job.controller, job.steps * job.dt,
-                            sensors=SensorNoise(q=q, dq=dq, h=h), seed=int(row["noise_seed"]), engine="reference")
+                            sensors=SensorNoise(q=q, dq=dq, h=h), sensor_model=job.sensor_model,
+                            seed=int(row["noise_seed"]), engine="reference")
         except SimulationError as err:
             status, t_fail = _failure(err, job.dt)
             cols["status"].append(status)

@@ -16,6 +16,7 @@ import numpy as np
 
 from coopmanip.controllers.spatial_kernels import position_torques as compiled_position_torques
 from coopmanip.controllers.spatial_kernels import squeeze as compiled_squeeze
+from coopmanip.controllers.compensation import FrictionCompensation, compensation_torque
 from coopmanip.forces import (
     MAX_PARTITION_CONDITION,
     SqueezePartition,
@@ -83,6 +84,7 @@ class CooperativeController:
     squeeze: SqueezeLaw | None
     dt: float
     name: str = "controller"
+    compensation: FrictionCompensation | None = None  # friction feedforward (SPEC §6); None: none
     _controlled: tuple[int, ...] = field(init=False, repr=False, compare=False)
     _chain: SpatialChain | None = field(init=False, repr=False, compare=False)
     _arrays: tuple = field(init=False, repr=False, compare=False, default=())
@@ -114,6 +116,15 @@ class CooperativeController:
                 v = np.broadcast_to(np.asarray(getattr(self.squeeze, name), float), (k,)).copy()
                 object.__setattr__(self.squeeze, name, v)
         object.__setattr__(self, "_controlled", controlled)
+        comp = self.compensation
+        if comp is not None:
+            if comp.viscous.size != sys_.n_q:
+                raise SystemError_(f"controller.compensation: {comp.viscous.size} joints, the system has "
+                                   f"n_q = {sys_.n_q}")
+            passive = np.asarray(sys_.passive, bool)  # no actuator, no compensation
+            object.__setattr__(self, "compensation", FrictionCompensation(
+                np.where(passive, 0.0, comp.viscous), np.where(passive, 0.0, comp.coulomb), comp.coulomb_velocity,
+                comp.velocity))
         if self._chain is not None:
             self._set_arrays()
 
@@ -137,6 +148,13 @@ class CooperativeController:
         if chain is not None:
             self._set_arrays()
 
+    def object_wrenches(self, x_o, q, h) -> np.ndarray:
+        """``h_o = J_oqᵀ h`` on the controller's model: measured wrenches ``h`` (m × n) moved to the
+        object's COM at the estimated pose ``x_o`` (encoders ``q`` pick the joints' branch)."""
+        if self._chain is not None:
+            return self._chain.object_wrenches(x_o, h)
+        return object_wrenches(chain_terms(self.system, x_o, np.zeros(self.system.n), q=q), h)
+
     def initial_integral(self) -> np.ndarray:
         return np.zeros(len(self._controlled))
 
@@ -151,12 +169,18 @@ class CooperativeController:
         sq = self.squeeze
         unc = () if sq is None or sq.partition is None else sq.partition.uncontrolled
         task = self.task
+        fc = self.compensation
+        n_q = self.system.n_q
         return ControllerArrays(
             law=self.law.pack(), x_start=np.array(task.x_start, float), x_end=np.array(task.x_end, float),
             duration=float(task.duration), dt=float(self.dt), squeeze_on=sq is not None,
             controlled=ints(self._controlled), uncontrolled=ints(unc), passive=ints(np.flatnonzero(self.system.passive)),
             squeeze_gain=np.array(() if sq is None else sq.gain, float).reshape(-1),
             squeeze_desired=np.array(() if sq is None else sq.desired, float).reshape(-1),
+            fc_viscous=np.zeros(n_q) if fc is None else fc.viscous.copy(),
+            fc_coulomb=np.zeros(n_q) if fc is None else fc.coulomb.copy(),
+            fc_velocity=0.01 if fc is None else float(fc.coulomb_velocity),
+            fc_measured=fc is not None and fc.velocity == "measured",
         )
 
     def step(self, meas: Measurement, integral: np.ndarray, *, reference=None) -> ControlOutput:
@@ -183,6 +207,10 @@ class CooperativeController:
             tau_S, _ = squeeze_torques(sys_, terms, lam_c, self.squeeze.partition)
             tau = tau + tau_S
             integral = integral + self.dt * (self.squeeze.desired - lam)
+        if self.compensation is not None:
+            comp = self.compensation
+            w = meas.dq if comp.velocity == "measured" else terms.B[sys_.n:] @ dx_d
+            tau = tau + compensation_torque(comp, w, sys_.passive)
         return ControlOutput(tau, integral, x_o, dx_o, lam)
 
     def _step_spatial(self, meas: Measurement, integral: np.ndarray, reference) -> ControlOutput:
@@ -213,4 +241,8 @@ class CooperativeController:
                 )
             tau = tau + tau_S
             integral = integral + self.dt * (sq.desired - lam)
+        if self.compensation is not None:
+            comp = self.compensation
+            w = meas.dq if comp.velocity == "measured" else np.einsum("ijk,k->ij", rc.B, dx_d).reshape(-1)
+            tau = tau + compensation_torque(comp, w, self.system.passive)
         return ControlOutput(tau, integral, x_o, dx_o, lam)

@@ -52,7 +52,7 @@ def carry_map(before: CooperativeController, after: CooperativeController) -> np
 
 def recovery_controller(controller: CooperativeController, joint: int) -> CooperativeController:
     """The controller for the passive set after ``joint`` fails: the same law, task and sampling on the
-    nominal model with that joint passive; the squeeze law keeps each component's gain and set-point
+    nominal model with that joint passive (its friction compensation off); the squeeze law keeps each component's gain and set-point
     where the component stays controlled (a new one takes the mean gain and a zero set-point)."""
     system = with_passive_joint(controller.system, joint)
     squeeze = controller.squeeze
@@ -65,13 +65,14 @@ def recovery_controller(controller: CooperativeController, joint: int) -> Cooper
         return dataclasses.replace(controller, system=system, name=f"{controller.name} (after the fault)")
     after = CooperativeController(system, controller.task, controller.law,
                                   SqueezeLaw(float(np.mean(squeeze.gain)), 0.0), controller.dt,
-                                  name=f"{controller.name} (after the fault)")
+                                  name=f"{controller.name} (after the fault)", compensation=controller.compensation)
     gains, desired = np.array(after.squeeze.gain), np.array(after.squeeze.desired)
     for k, src in enumerate(carry_map(controller, after)):
         if src >= 0:
             gains[k], desired[k] = squeeze.gain[src], squeeze.desired[src]
     return CooperativeController(system, controller.task, controller.law,
-                                 SqueezeLaw(gains, desired, after.squeeze.partition), controller.dt, name=after.name)
+                                 SqueezeLaw(gains, desired, after.squeeze.partition), controller.dt, name=after.name,
+                                 compensation=controller.compensation)
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from coopmanip.controllers.compensation import FrictionCompensation
 from coopmanip.controllers.cooperative import CooperativeController, SqueezeLaw
 from coopmanip.controllers.faults import ControllerSwitch, recovery_controller
 from coopmanip.experiments.scenario import BUNDLED_ARMS, Scenario, ScenarioError
@@ -43,6 +44,7 @@ from coopmanip.model.system import CooperativeSystem, RigidObject, SystemError_,
 from coopmanip.model.uarm2 import uarm2_system
 from coopmanip.plant import ActuatorFault, Plant, WindowedSineDisturbance
 from coopmanip.presets import paper_disturbance
+from coopmanip.simulation import SensorModel
 from coopmanip.task import QuinticTask, Task, WaypointTask
 
 __all__ = [
@@ -61,6 +63,8 @@ __all__ = [
     "joint_efforts",
     "EFFORT_FRACTION",
     "build_controller",
+    "build_compensation",
+    "build_sensor_model",
     "build_design",
     "build_experiment",
 ]
@@ -217,7 +221,8 @@ def _per_joint(value, n_q: int) -> np.ndarray:
 
 
 def plant_system(scenario: Scenario, nominal: CooperativeSystem | None = None) -> CooperativeSystem:
-    """The truth the plant integrates: nominal geometry, scaled inertia, joint friction.
+    """The truth the plant integrates: nominal geometry, scaled inertia, joint friction (the passive
+    joints' own where ``[plant]`` sets it), actuator deadzones.
 
     Arms from URDF: every link's mass and inertia tensor scaled in the URDF text
     (``UrdfArm.with_parameter_error``), so ``model.json`` can record the text the plant used.
@@ -225,8 +230,14 @@ def plant_system(scenario: Scenario, nominal: CooperativeSystem | None = None) -
     nominal = nominal or nominal_system(scenario)
     p = scenario.plant
     viscous, coulomb = _per_joint(p.viscous, nominal.n_q), _per_joint(p.coulomb, nominal.n_q)
+    deadzone = _per_joint(p.deadzone, nominal.n_q)
+    passive = np.asarray(nominal.passive, bool)
+    if p.passive_viscous is not None:
+        viscous[passive] = p.passive_viscous
+    if p.passive_coulomb is not None:
+        coulomb[passive] = p.passive_coulomb
     friction = lambda sl: dict(viscous=tuple(viscous[sl]), coulomb=tuple(coulomb[sl]),  # noqa: E731
-                               coulomb_velocity=p.coulomb_velocity)
+                               coulomb_velocity=p.coulomb_velocity, deadzone=tuple(deadzone[sl]))
     o = nominal.obj
     if isinstance(o, SpatialObject):
         arms = tuple(
@@ -381,16 +392,34 @@ def build_disturbance(scenario: Scenario, system: CooperativeSystem):
 # --- controller and the build sequence ------------------------------------------------------
 
 
+def build_compensation(scenario: Scenario, nominal: CooperativeSystem) -> FrictionCompensation | None:
+    """The controller's friction feedforward of ``[compensation]`` (``None`` when disabled)."""
+    c = scenario.compensation
+    if not c.enabled:
+        return None
+    return FrictionCompensation.for_joints(nominal.n_q, viscous=c.viscous, coulomb=c.coulomb,
+                                           coulomb_velocity=c.coulomb_velocity, velocity=c.velocity)
+
+
 def build_controller(
     scenario: Scenario, nominal: CooperativeSystem, task: Task, synthesis: SynthesisRecord
 ) -> CooperativeController:
-    """The sampled cooperative controller: the designed position law + optional squeeze law."""
+    """The sampled cooperative controller: the designed position law + optional squeeze law + the
+    friction compensation."""
     law = synthesis.law()
     sq = scenario.squeeze
     squeeze = SqueezeLaw(np.asarray(sq.gain, float), np.asarray(sq.desired, float)) if sq.enabled else None
     return CooperativeController(
-        system=nominal, task=task, law=law, squeeze=squeeze, dt=scenario.simulation.dt, name=scenario.name or "run"
+        system=nominal, task=task, law=law, squeeze=squeeze, dt=scenario.simulation.dt, name=scenario.name or "run",
+        compensation=build_compensation(scenario, nominal),
     )
+
+
+def build_sensor_model(scenario: Scenario) -> SensorModel:
+    """Encoder resolution and sensor filters of ``[sensors]``."""
+    s = scenario.sensors
+    return SensorModel(encoder_counts=s.encoder_counts or 0, velocity_cutoff=s.velocity_filter,
+                       wrench_cutoff=s.wrench_filter)
 
 
 @dataclass(frozen=True)

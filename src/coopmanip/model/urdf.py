@@ -120,7 +120,8 @@ class UrdfArm:
     the chain are locked at zero). ``base``: the pose of the URDF root in the world,
     ``(x, y, z, roll, pitch, yaw)`` (m, rad). Per joint, in the order of ``joints``:
     ``passive`` flags, ``viscous`` (N m s) and ``coulomb`` (N m) friction
-    (``−(viscous·q̇ + coulomb·tanh(q̇/coulomb_velocity))``, SPEC §4). ``q_home`` seeds the
+    (``−(viscous·q̇ + coulomb·tanh(q̇/coulomb_velocity))``, SPEC §4) and the actuator
+    ``deadzone`` (N m; :func:`coopmanip.plant.actuator_torque`). ``q_home`` seeds the
     inverse kinematics when no previous solution is given (default zeros), and so picks
     the branch; ``ik_min_sigma`` is the refusal threshold on the tip Jacobian's smallest
     singular value (:data:`coopmanip.model.interface.IK_MIN_SIGMA`).
@@ -137,6 +138,7 @@ class UrdfArm:
     viscous: tuple[float, ...] = ()
     coulomb: tuple[float, ...] = ()
     coulomb_velocity: float = 0.01
+    deadzone: tuple[float, ...] = ()
     q_home: tuple[float, ...] = ()
     ik_min_sigma: float = IK_MIN_SIGMA
     _ws: _Workspace = field(init=False, repr=False, compare=False)
@@ -158,9 +160,12 @@ class UrdfArm:
         set_("passive", passive)
         set_("viscous", _as_floats(self.viscous, "viscous", n, default=(0.0,) * n))
         set_("coulomb", _as_floats(self.coulomb, "coulomb", n, default=(0.0,) * n))
+        set_("deadzone", _as_floats(self.deadzone, "deadzone", n, default=(0.0,) * n))
         set_("q_home", _as_floats(self.q_home, "q_home", n, default=(0.0,) * n))
         if min(self.viscous, default=0.0) < 0 or min(self.coulomb, default=0.0) < 0:
             raise UrdfError("viscous, coulomb: friction coefficients must be ≥ 0")
+        if min(self.deadzone, default=0.0) < 0:
+            raise UrdfError(f"deadzone: must be ≥ 0, got {self.deadzone}")
         if not self.coulomb_velocity > 0:
             raise UrdfError(f"coulomb_velocity: must be > 0, got {self.coulomb_velocity}")
         if not self.ik_min_sigma >= 0:
