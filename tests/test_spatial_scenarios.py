@@ -297,8 +297,9 @@ def test_compare_and_synthesize_on_spatial_cases(capsys):
     out = capsys.readouterr().out
     assert "gamma = 4" in out and "arm 1" in out
     assert main(["compare", "ur5e-full-game", "ur5e-full-hybrid", "--set", "simulation.duration=0.02", "-q"]) == 0
-    rows = capsys.readouterr().out.splitlines()[2:]
-    assert [r.split()[0] for r in rows] == ["ur5e-full-game", "ur5e-full-hybrid"]
+    lines = capsys.readouterr().out.splitlines()
+    assert [r.split()[0] for r in lines[2:4]] == ["ur5e-full-game", "ur5e-full-hybrid"]
+    assert "gamma enters the loop" in lines[4]  # R is not a multiple of I: the note on γ says so
 
 
 # --- bad input: one line naming the field, exit status 2, nothing written ---------------------
