@@ -28,10 +28,9 @@ from coopmanip.controllers.cooperative import CooperativeController, Measurement
 from coopmanip.controllers.laws import ComputedTorqueLaw, GameTheoryLaw
 from coopmanip.model.system import chain_terms, joint_state
 from coopmanip.model.uarm2 import uarm2_system
-from coopmanip.presets import paper_task
 from coopmanip.model.ur5e import ur5e_box_system
-from coopmanip.presets import box_task
 from coopmanip.plant import Plant, constrained_dynamics
+from coopmanip.presets import box_task, paper_task
 from coopmanip.simulation import simulate
 from coopmanip.synthesis.game import solve_game_theory
 

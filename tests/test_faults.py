@@ -150,10 +150,11 @@ def test_campaign_lanes_over_faults_equal_their_single_runs(tmp_path):
     """A campaign drawing the failing joint and the detection delay: lanes of one block switch at
     different steps (the old and the new law both run meanwhile), yet each row equals the single
     run of its sample (indexes recomputed from the trajectory: summation order only, 1e-12)."""
+    import pyarrow.parquet as pq
+
     from coopmanip.campaign import campaign_inputs, parse_uncertainty, run_campaign, sample_case
     from coopmanip.experiments.indexes import performance_indexes
     from coopmanip.experiments.scenario import load_scenario
-    import pyarrow.parquet as pq
 
     sc = load_scenario("uarm2-fault-game", ["simulation.duration=0.3",
                                              "faults=[{time=0.1, arm=1, joint=1, detection_delay=0.02}]"])

@@ -18,8 +18,8 @@ from coopmanip.kernels.loop import run_lanes, shared_disturbance
 from coopmanip.kernels.pack import make_horizon, no_faults, no_recovery, pack_disturbances, pack_sensors, pack_systems
 from coopmanip.model.system import joint_state
 from coopmanip.model.uarm2 import uarm2_system
-from coopmanip.presets import paper_disturbance, paper_task
 from coopmanip.plant import Plant, WindowedSineDisturbance
+from coopmanip.presets import paper_disturbance, paper_task
 from coopmanip.simulation import SensorNoise, simulate
 from coopmanip.synthesis.game import solve_game_theory
 from coopmanip.task import QuinticTask

@@ -35,8 +35,8 @@ from coopmanip.kernels.pack import (
 )
 from coopmanip.model.system import joint_state
 from coopmanip.model.uarm2 import uarm2_system
-from coopmanip.presets import paper_disturbance, paper_task
 from coopmanip.plant import WindowedSineDisturbance
+from coopmanip.presets import paper_disturbance, paper_task
 from coopmanip.synthesis.game import solve_game_theory
 
 #: Random123 kat_vectors, the three "philox4x32 10" lines: counter (4 words), key (2), output (4).

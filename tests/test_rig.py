@@ -17,8 +17,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from coopmanip.controllers.compensation import FrictionCompensation, compensation_torque
-from coopmanip.controllers.cooperative import CooperativeController, Measurement, SqueezeLaw
 from coopmanip.controllers.compiled import CompiledController
+from coopmanip.controllers.cooperative import CooperativeController, Measurement, SqueezeLaw
 from coopmanip.controllers.laws import ComputedTorqueLaw, GameTheoryLaw
 from coopmanip.experiments.indexes import performance_indexes
 from coopmanip.kernels.layout import IndexArrays, Recording

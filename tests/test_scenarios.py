@@ -348,8 +348,8 @@ def test_default_friction_is_the_recorded_calibration():
 
 def test_lpv_evaluation_time_is_configuration():
     """A(ρ)'s reference instant (SPEC §2: mid-path by default) is a scenario key, range-checked."""
-    from coopmanip.experiments.build import build_task, nominal_system
     from coopmanip.controllers.design import quasi_lpv_a
+    from coopmanip.experiments.build import build_task, nominal_system
 
     sc = load_scenario("uarm2-full-lpv", ["controller.evaluation_time=1.0"])
     assert sc.controller.evaluation_time == 1.0

@@ -43,8 +43,8 @@ from coopmanip.model.system import (  # noqa: E402
     reduced_dynamics,
 )
 from coopmanip.model.ur5e import ur5e_box_system  # noqa: E402
-from coopmanip.presets import box_task  # noqa: E402
 from coopmanip.plant import Plant, constrained_dynamics  # noqa: E402
+from coopmanip.presets import box_task  # noqa: E402
 from coopmanip.simulation import simulate  # noqa: E402
 from coopmanip.synthesis.game import solve_game_theory  # noqa: E402
 

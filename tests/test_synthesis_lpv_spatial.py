@@ -28,7 +28,6 @@ pytest.importorskip("pinocchio")
 
 from coopmanip.controllers.cooperative import CooperativeController  # noqa: E402
 from coopmanip.controllers.design import error_input_matrix, quasi_lpv_a, schedule_indices  # noqa: E402
-from coopmanip.controllers.laws import LpvLaw  # noqa: E402
 from coopmanip.experiments.run import lpv_validity  # noqa: E402
 from coopmanip.experiments.scenario import LpvSpec, ScenarioError, load_scenario  # noqa: E402
 from coopmanip.experiments.synthesis import lpv_design  # noqa: E402

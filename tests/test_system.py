@@ -20,10 +20,10 @@ from scipy.linalg import block_diag
 from coopmanip.model.arm import (
     Arm,
     KinematicsError,
-    kinetic_energy as arm_kinetic_energy,
     tip_jacobian,
     tip_pose,
 )
+from coopmanip.model.arm import kinetic_energy as arm_kinetic_energy
 from coopmanip.model.system import (
     CooperativeSystem,
     RigidObject,

@@ -25,10 +25,10 @@ from coopmanip.model.interface import KinematicsError, PlanarProjection  # noqa:
 from coopmanip.model.objects import SpatialObject, rotation_rpy, transform  # noqa: E402
 from coopmanip.model.system import CooperativeSystem, SystemError_, chain_terms, joint_state  # noqa: E402
 from coopmanip.model.uarm2 import uarm2_system, uarm2_urdf  # noqa: E402
-from coopmanip.presets import paper_disturbance, paper_task  # noqa: E402
 from coopmanip.model.ur5e import UR5E_HOME, UR5E_JOINTS, ur5e_arm  # noqa: E402
 from coopmanip.model.urdf import UrdfArm, UrdfError, arm_record, scale_inertials  # noqa: E402
 from coopmanip.plant import Plant, constrained_dynamics  # noqa: E402
+from coopmanip.presets import paper_disturbance, paper_task  # noqa: E402
 from coopmanip.robots import bundled_urdf  # noqa: E402
 from coopmanip.simulation import simulate  # noqa: E402
 from coopmanip.synthesis.game import solve_game_theory  # noqa: E402

@@ -265,9 +265,9 @@ def sensor_noise_arrays(sensors: SensorNoise, seed: int, steps: int, n_q: int):
 
 
 def _simulate_compiled(plant, controller, steps, sensors, sensor_model, seed, progress, switch) -> Trajectory:
+    from coopmanip.controllers.faults import pack_recovery
     from coopmanip.kernels.layout import STATUS_TEXT, IndexArrays, Recording
     from coopmanip.kernels.loop import run_lanes
-    from coopmanip.controllers.faults import pack_recovery
     from coopmanip.kernels.pack import make_horizon, pack_disturbances, pack_fault_lanes, pack_sensors, pack_systems
 
     system, dt = plant.system, controller.dt

@@ -77,9 +77,9 @@ import coopmanip
 from coopmanip.campaign.uncertainty import (
     FAULT_FIELDS,
     SENSOR_FIELDS,
-    Uniform,
     UncertaintyError,
     UncertaintySpec,
+    Uniform,
     apply,
     columns,
     draw,
@@ -556,7 +556,8 @@ def sample_case(inputs: CampaignInputs, uncertainty: UncertaintySpec, seed: int,
 
         t_f, delay, joint = fault_values(row, (inputs.fault.time, inputs.detection_delay, inputs.fault.joint))
         fault = ActuatorFault(joint, t_f)
-        switch = ControllerSwitch(recovery_controller(inputs.controller, joint), t_f + delay if inputs.switch else np.inf)
+        after = recovery_controller(inputs.controller, joint)
+        switch = ControllerSwitch(after, t_f + delay if inputs.switch else np.inf)
     plant = Plant(system, disturbance=disturbance, substeps=inputs.substeps, max_speed=inputs.max_speed, fault=fault)
     return SampleCase(plant, SensorNoise(q=q, dq=dq, h=h), int(row["noise_seed"]), row, switch, inputs.sensor_model)
 
@@ -692,7 +693,7 @@ def _backend(workers: int | None, scheduler, *, in_process_default: bool = True)
             scheduler is None and workers is None and in_process_default):
         yield "inline"
         return
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     if isinstance(scheduler, Client):
         yield scheduler

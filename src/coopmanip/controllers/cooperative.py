@@ -14,9 +14,9 @@ from typing import Protocol
 
 import numpy as np
 
+from coopmanip.controllers.compensation import FrictionCompensation, compensation_torque
 from coopmanip.controllers.spatial_kernels import position_torques as compiled_position_torques
 from coopmanip.controllers.spatial_kernels import squeeze as compiled_squeeze
-from coopmanip.controllers.compensation import FrictionCompensation, compensation_torque
 from coopmanip.forces import (
     MAX_PARTITION_CONDITION,
     SqueezePartition,
@@ -174,7 +174,8 @@ class CooperativeController:
         return ControllerArrays(
             law=self.law.pack(), x_start=np.array(task.x_start, float), x_end=np.array(task.x_end, float),
             duration=float(task.duration), dt=float(self.dt), squeeze_on=sq is not None,
-            controlled=ints(self._controlled), uncontrolled=ints(unc), passive=ints(np.flatnonzero(self.system.passive)),
+            controlled=ints(self._controlled), uncontrolled=ints(unc),
+            passive=ints(np.flatnonzero(self.system.passive)),
             squeeze_gain=np.array(() if sq is None else sq.gain, float).reshape(-1),
             squeeze_desired=np.array(() if sq is None else sq.desired, float).reshape(-1),
             fc_viscous=np.zeros(n_q) if fc is None else fc.viscous.copy(),

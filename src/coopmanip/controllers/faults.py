@@ -52,8 +52,9 @@ def carry_map(before: CooperativeController, after: CooperativeController) -> np
 
 def recovery_controller(controller: CooperativeController, joint: int) -> CooperativeController:
     """The controller for the passive set after ``joint`` fails: the same law, task and sampling on the
-    nominal model with that joint passive (its friction compensation off); the squeeze law keeps each component's gain and set-point
-    where the component stays controlled (a new one takes the mean gain and a zero set-point)."""
+    nominal model with that joint passive (its friction compensation off); the squeeze law keeps each
+    component's gain and set-point where the component stays controlled (a new one takes the mean
+    gain and a zero set-point)."""
     system = with_passive_joint(controller.system, joint)
     squeeze = controller.squeeze
     if squeeze is not None and system.n_e == 0:

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from coopmanip.controllers.design import schedule_indices
 from coopmanip.kernels.layout import (
     BASIS_AFFINE,
     BASIS_CONSTANT,
@@ -23,7 +24,6 @@ from coopmanip.kernels.layout import (
     LAW_LPV,
     LawArrays,
 )
-from coopmanip.controllers.design import schedule_indices
 from coopmanip.model.system import ReducedDynamics
 
 if TYPE_CHECKING:

@@ -263,9 +263,9 @@ def diagnose(outcomes: Sequence[CaseOutcome], *, quick: bool, overrides: Sequenc
     """The measurements of :class:`Diagnostics` (extra runs, no files)."""
     import numpy as np
 
+    from coopmanip.experiments.indexes import performance_indexes
     from coopmanip.model.system import chain_terms, reduced_dynamics
     from coopmanip.simulation import measured_arrays
-    from coopmanip.experiments.indexes import performance_indexes
 
     kw = dict(quick=quick, overrides=overrides, cache_dir=cache_dir)
     omegas = QUICK_GRIDS["omega_n"] if quick else HYBRID_NATURAL_FREQUENCIES

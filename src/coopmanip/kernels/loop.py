@@ -37,14 +37,22 @@ from numba import njit
 from coopmanip.kernels.control import ControlWork, control, control_work, reference
 from coopmanip.kernels.lanes import lane_kernel, normal_pair
 from coopmanip.kernels.layout import (
-    Recording,
-    SensorArrays,
     STATUS_NONFINITE,
     STATUS_OK,
     STATUS_SPEED,
     STATUS_UNREACHABLE,
+    Recording,
+    SensorArrays,
 )
-from coopmanip.kernels.plant import ChainWork, chain, chain_work, disturbance, dynamics_factor, dynamics_solve, joint_angles
+from coopmanip.kernels.plant import (
+    ChainWork,
+    chain,
+    chain_work,
+    disturbance,
+    dynamics_factor,
+    dynamics_solve,
+    joint_angles,
+)
 
 __all__ = ["BLOCK", "run_lanes", "run_blocks", "no_recording", "noise_table", "shared_disturbance"]
 
