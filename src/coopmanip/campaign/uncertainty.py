@@ -368,11 +368,14 @@ def parse_uncertainty(data: Mapping[str, Any] | None, *, source: str = "uncertai
         raise UncertaintyError(_format_errors(err, source)) from None
 
 
-def _parse_value(text: str):
+def _parse_value(key: str, text: str):
     try:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text.strip()
+    except ValueError:  # an integer literal beyond Python's conversion limit (4300 digits)
+        raise UncertaintyError(f"--set {key}: {text.strip()[:12]}… has more digits than any number of a "
+                               "distribution") from None
 
 
 def apply_uncertainty_overrides(data: Mapping[str, Any] | None, overrides: Sequence[str]) -> dict:
@@ -393,7 +396,7 @@ def apply_uncertainty_overrides(data: Mapping[str, Any] | None, overrides: Seque
         name = parts[0]
         if name not in FIELDS:
             raise UncertaintyError(f"--set {key.strip()}: unknown quantity {name!r}; allowed: {', '.join(FIELDS)}")
-        value = _parse_value(text)
+        value = _parse_value(key.strip(), text)
         if len(parts) == 1:
             if value == "none":
                 out.pop(name, None)

@@ -292,6 +292,15 @@ PositiveGains = _typed(_signed(_number_or_numbers, strict=True), "number > 0 or 
 NonNegGains = _typed(_signed(_number_or_numbers, strict=False), "number ≥ 0 or one per axis")
 
 
+def _too_big_for_a_float(value) -> int | None:
+    """The number of digits (about) of an integer in ``value`` that no float can hold, else ``None``."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 2**1023:
+        return int(value.bit_length() * math.log10(2)) + 1
+    if isinstance(value, (list, tuple)):
+        return next((d for d in map(_too_big_for_a_float, value) if d is not None), None)
+    return None
+
+
 def _out_of_range(value) -> bool:
     """Whether a validated field value holds a number that is not finite or beyond :data:`MAX_MAGNITUDE`."""
     if isinstance(value, float):
@@ -306,6 +315,16 @@ class _Spec(BaseModel):
     ±:data:`MAX_MAGNITUDE` (a field may narrow that range; every field, also one added later, inherits it)."""
 
     model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _fits_a_float(cls, data):
+        for key, value in data.items() if isinstance(data, dict) else ():
+            digits = _too_big_for_a_float(value)
+            if digits is not None:  # refused before the field's own check, which would overflow converting it
+                raise ValueError(f"{key}: an integer of {digits} digits is beyond the range of every scenario number "
+                                 f"(finite and within ±{MAX_MAGNITUDE:g} unless the field says otherwise)")
+        return data
 
     @field_validator("*", mode="after")
     @classmethod
@@ -1206,11 +1225,14 @@ def _field_type(model: type[BaseModel], key: str):
     return _unwrap(model.model_fields[key].annotation)
 
 
-def _parse_value(text: str):
+def _parse_value(key: str, text: str):
     try:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text.strip()
+    except ValueError:  # an integer literal beyond Python's conversion limit (4300 digits)
+        raise ScenarioError(f"--set {key}: {text.strip()[:12]}… has more digits than any scenario number (finite "
+                            f"and within ±{MAX_MAGNITUDE:g} unless the field says otherwise)") from None
 
 
 def apply_overrides(data: dict, overrides: Sequence[str]) -> dict:
@@ -1226,7 +1248,7 @@ def apply_overrides(data: dict, overrides: Sequence[str]) -> dict:
         parts = key.split(".")
         if not sep or not key or any(not p for p in parts):
             raise ScenarioError(f"--set {item!r}: expected dotted.key=value, e.g. controller.gamma=3")
-        value = _parse_value(text)
+        value = _parse_value(key, text)
         model: Any = Scenario
         node = data
         for depth, part in enumerate(parts):
@@ -1274,11 +1296,17 @@ def _resolve_source(name_or_path: str | Path) -> Path:
     text = str(name_or_path)
     path = Path(text).expanduser()
     if text.endswith(".toml") or path.parent != Path(".") or path.is_file():
+        if path.is_dir():
+            raise ScenarioError(f"scenario file {text!r}: is a folder; give a .toml file or a bundled scenario's name "
+                                "(coopmanip list)")
         if not path.is_file():
             raise ScenarioError(f"scenario file {text!r}: no such file")
         return path
     names = bundled_names()
     if text not in names:
+        if path.is_dir():
+            raise ScenarioError(f"scenario {text!r}: is a folder, not a scenario; give a .toml file or a bundled "
+                                f"scenario's name: {', '.join(names)}")
         raise ScenarioError(f"unknown scenario {text!r}; bundled scenarios: {', '.join(names)} (or give a .toml path)")
     return bundled_dir() / f"{text}.toml"
 
@@ -1293,6 +1321,9 @@ def read_scenario_data(name_or_path: str | Path) -> tuple[dict[str, Any], str]:
         raise ScenarioError(f"{path}: invalid TOML: {err}") from None
     except (OSError, UnicodeDecodeError) as err:
         raise ScenarioError(f"{path}: cannot read: {err}") from None
+    except ValueError:  # an integer literal beyond Python's conversion limit (4300 digits)
+        raise ScenarioError(f"{path}: an integer of more than 4300 digits; no scenario number is that large (finite "
+                            f"and within ±{MAX_MAGNITUDE:g} unless its field says otherwise)") from None
     data.setdefault("name", path.stem)
     _resolve_urdf_paths(data, path.parent)
     return data, (path.name if path.parent == bundled_dir() else str(path))
