@@ -389,9 +389,12 @@ class ArmSpec(_Spec):
             if getattr(self, key) is None:
                 raise ValueError(f"{key}: required for a planar arm (or give urdf = a URDF file or 'ur5e')")
         n = len(self.lengths)
+        if n == 0:
+            raise ValueError("lengths: empty; give one length (m) per link")
         for name in ("masses", "com", "inertias") + (("passive",) if self.passive is not None else ()):
             if len(getattr(self, name)) != n:
-                raise ValueError(f"{name}: {len(getattr(self, name))} values for {n} links; give one per link")
+                raise ValueError(f"{name}: {len(getattr(self, name))} values for the {n} links of lengths; give one "
+                                 "per link")
         base = (0.0, 0.0, 0.0) if self.base is None else tuple(self.base)
         if len(base) != 3:
             raise ValueError(f"base: a planar arm's base is [x m, y m, θ deg], got {len(base)} numbers")
@@ -401,8 +404,11 @@ class ArmSpec(_Spec):
     def _urdf_arm(self):
         for key in _PLANAR_ARM_KEYS:
             if getattr(self, key) is not None:
-                raise ValueError(f"{key}: an arm from URDF takes its links from the URDF; remove "
-                                 f"{', '.join(_PLANAR_ARM_KEYS)}")
+                raise ValueError(f"{key}: an arm from URDF (urdf = {self.urdf!r}) takes its links from the URDF; "
+                                 f"remove {', '.join(_PLANAR_ARM_KEYS)}, or urdf for a planar arm")
+        if self.joints is not None and not self.joints:
+            raise ValueError("joints: empty; name the revolute joints from the URDF root to tip_frame, root first (a "
+                             "bundled robot's are its own when joints is left out)")
         bundled = BUNDLED_ARMS.get(self.urdf)
         if bundled is None:
             if not Path(self.urdf).expanduser().is_file():
