@@ -157,8 +157,8 @@ def newton_inverse_kinematics(error, jacobian, q0, pose, *, min_sigma: float = I
     ``error(q)`` is the tip pose error (target minus actual, in the twist's
     coordinates, so ``J q̇`` is its rate), ``jacobian(q)`` the tip Jacobian. Steps are
     limited to ``max_step`` rad. Raises :class:`KinematicsError` naming ``pose`` when
-    the iteration does not converge, or when the Jacobian's smallest singular value at
-    the solution is below ``min_sigma`` (a singular or near-singular pose).
+    the iteration does not converge, meets a singular Jacobian, or when the Jacobian's smallest
+    singular value at the solution is below ``min_sigma`` (a singular or near-singular pose).
     """
     q = np.array(q0, dtype=float)
     e = error(q)
@@ -166,7 +166,13 @@ def newton_inverse_kinematics(error, jacobian, q0, pose, *, min_sigma: float = I
     for _ in range(max_iterations):
         if err <= IK_ROUND_OFF:
             break
-        step = np.linalg.solve(jacobian(q), e)
+        try:
+            step = np.linalg.solve(jacobian(q), e)
+        except np.linalg.LinAlgError:
+            raise KinematicsError(
+                f"tip pose {_describe_pose(pose)} not reached: the tip Jacobian is singular at a Newton iterate "
+                f"(the seed, or a step from it, is at a singularity); seed it elsewhere (an arm from URDF: its q_home)"
+            ) from None
         size = np.abs(step).max()
         if size > max_step:
             step *= max_step / size
