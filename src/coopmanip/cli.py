@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import os
 import shlex
 import signal
 import sys
+import typing
 import warnings
 from pathlib import Path
 from typing import Iterator, Sequence, TextIO
@@ -48,8 +50,10 @@ run directory (coopmanip run ... --out DIR):
 
 exit status: 0 success; 1 `reproduce`/`compare` finished but some case failed;
 2 an error (one line per problem on stderr, nothing written); 130 interrupted
-(Ctrl-C), 143 terminated (SIGTERM): no temporary is left and a campaign resumes.
-An unexpected error is one line too; set COOPMANIP_TRACEBACK=1 for its traceback."""
+(Ctrl-C), 143 terminated (SIGTERM): no temporary is left and a campaign resumes;
+141 the reader of the output went away (`coopmanip list | head -1`): nothing more
+is printed. A usage error is one line, like every other error; an unexpected one
+too (set COOPMANIP_TRACEBACK=1 for its traceback)."""
 
 
 # --- errors -----------------------------------------------------------------------------------
@@ -235,11 +239,35 @@ def _cmd_calibrate(args) -> int:
 # --- parser -----------------------------------------------------------------------------------
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with a usage error as one ``coopmanip: error:`` line (exit status 2), not the usage text;
+    ``commands``: the sub-commands by name (on the top-level parser)."""
+
+    commands: typing.ClassVar[dict[str, argparse.ArgumentParser]] = {}
+
+    def error(self, message: str):
+        command = self.prog.removeprefix("coopmanip").strip()
+        self.exit(EXIT_ERROR, f"coopmanip: error: {command + ': ' if command else ''}{' '.join(message.split())} "
+                              f"(see `{self.prog} --help`)\n")
+
+
+def _positive_number(text: str) -> float:
+    """An option's value: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="coopmanip", description=_DESCRIPTION, epilog=_EPILOG,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = _Parser(prog="coopmanip", description=_DESCRIPTION, epilog=_EPILOG,
+                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"coopmanip {coopmanip.__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    parser.commands = sub.choices
 
     def add(name: str, help_: str, func, description: str | None = None):
         p = sub.add_parser(name, help=help_, description=description or help_, epilog=_EPILOG,
@@ -281,7 +309,8 @@ def build_parser() -> argparse.ArgumentParser:
             "Read DIR (written by `coopmanip run`), re-compute the indexes from trajectory.npz over [0, t_r] and "
             "compare them with summary.json; for a quasi-LPV run, re-check rho in P and |rho_dot| <= nu.")
     p.add_argument("dir", metavar="DIR")
-    p.add_argument("--t-r", type=float, default=None, metavar="SECONDS", help="another index horizon t_r")
+    p.add_argument("--t-r", type=_positive_number, default=None, metavar="SECONDS",
+                   help="another index horizon t_r")
 
     p = add("compare", "run several scenarios and print one table of their indexes", _cmd_compare)
     p.add_argument("scenarios", nargs="+", metavar="SCENARIO")
@@ -311,7 +340,8 @@ def build_parser() -> argparse.ArgumentParser:
             "path) is refused: with the bundled model the E[tau] fit does. The result is the one fitted number of a "
             "reproduction.")
     p.add_argument("--index", choices=("E_tau", "L2_x"), default="L2_x", help="index to fit (default L2_x)")
-    p.add_argument("--target", type=float, default=None, help="value to reach (default: the paper's)")
+    p.add_argument("--target", type=_positive_number, default=None, metavar="VALUE",
+                   help="value to reach, > 0 (default: the paper's)")
     overrides(p)
     quiet(p)
 
@@ -345,6 +375,14 @@ def _unexpected(err: BaseException, args) -> str:
 TRACEBACK_ENV = "COOPMANIP_TRACEBACK"
 
 
+def _silence_stdout() -> None:
+    """Point stdout at the null device, so that the interpreter's last flush of a closed pipe is silent."""
+    with contextlib.suppress(OSError, ValueError, AttributeError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``coopmanip`` console script; returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -354,12 +392,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # --help, --version, usage errors
         return exc.code if isinstance(exc.code, int) else EXIT_ERROR
     if args.command is None:
-        parser.print_help(sys.stderr)
+        _error(f"no command; give one of {', '.join(parser.commands)} (see `coopmanip --help`)")
         return EXIT_ERROR
     args.argv = argv
     try:
         with _failing_well():
-            return args.func(args)
+            status = args.func(args)
+            sys.stdout.flush()  # a closed pipe is found here, not at exit
+            return status
+    except BrokenPipeError:  # the reader went away (`coopmanip list | head -1`): nothing more to say
+        _silence_stdout()
+        return 128 + signal.SIGPIPE
     except _user_errors() as err:
         _error(str(err))
         return EXIT_ERROR
