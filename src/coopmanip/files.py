@@ -7,7 +7,8 @@ the synthesis cache, the campaign runner and report, the run directories, figure
 beside it, ``fcntl.flock``: released by the system when the process ends, however it ends) for as long as
 a command writes there; a second process asking for the same path gets :class:`Busy`. Holding the lock,
 it removes what a killed writer left beside the path (hidden ``.NAME.*.tmp`` and ``.NAME.*.old``
-folders and files: no live writer can own them), and on failure the parent folders it had to create.
+folders and files, and ``.NAME.lock`` files no process holds: no live writer can own them), and on failure
+the parent folders it had to create.
 Where ``fcntl`` is missing (Windows) there is no lock, and stale temporaries are left alone.
 """
 
@@ -96,6 +97,8 @@ def _make_parents(folder: Path) -> list[Path]:
 #: The hidden folders beside an output folder NAME while it is written or replaced: ``.NAME.HEX.tmp``,
 #: ``.NAME.HEX.old`` (HEX: 12 hexadecimal digits, :func:`sibling_name`).
 _TEMPORARY_FOLDER = re.compile(r"\.(?P<name>.+)\.[0-9a-f]{12}\.(tmp|old)")
+#: The lock file of an output NAME (:func:`claimed`): ``.NAME.lock``, holding its writer's pid (or nothing yet).
+_LOCK_FILE = re.compile(r"\.(?P<name>.+)\.lock")
 #: The hidden file of :func:`atomic_file` while it writes ``STEM.SUFFIX``: ``.STEM.HEX.tmp.SUFFIX`` (8 digits).
 _TEMPORARY_FILE = re.compile(r"\..+\.[0-9a-f]{8}\.tmp(\.[^.]*)?")
 
@@ -113,10 +116,29 @@ def _remove(entry: Path) -> None:
             entry.unlink()
 
 
+def _drop_stale_lock(entry: Path) -> bool:
+    """If ``entry`` is a lock file of :func:`claimed` (a pid or nothing in it), remove it when no process holds it:
+    the probe takes the lock and lets it go, and whoever lets a lock go removes its file (never someone else's
+    live lock). Whether it was such a lock file."""
+    match = _LOCK_FILE.fullmatch(entry.name)
+    if match is None or entry.is_symlink() or not entry.is_file():
+        return False
+    try:
+        text = entry.read_bytes()[:33].strip()
+    except OSError:
+        return False
+    if len(text) > 32 or (text and not text.isdigit()):
+        return False  # not one of ours: someone else's file of that name
+    _is_claimed_elsewhere(entry.parent / match["name"])
+    return True
+
+
 def _remove_stale(path: Path) -> None:
     """Remove the hidden temporaries that killed writers left in ``path``'s folder: ``path``'s own (the caller
-    holds its lock), and any other output's whose lock no process holds."""
+    holds its lock), and any other output's whose lock no process holds, that lock file too."""
     for entry in list(path.parent.iterdir()):
+        if entry.name != _lock_path(path).name and _drop_stale_lock(entry):
+            continue
         match = _TEMPORARY_FOLDER.fullmatch(entry.name)
         if match is None or not entry.is_dir() or entry.is_symlink():
             continue

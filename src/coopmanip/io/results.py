@@ -211,14 +211,19 @@ def written_by_coopmanip(folder: Path) -> bool:
 
 
 def check_out_dir(out_dir: Path, *, overwrite: bool = False) -> Path:
-    """Refuse an output path that is a file, or a non-empty folder; with ``overwrite`` a non-empty folder only if
-    coopmanip wrote it (:func:`written_by_coopmanip`) and it does not hold the current folder. Creates nothing;
-    returns the path absolute and normalised."""
+    """Refuse an output path that is a file, an existing folder that holds the current folder, or a non-empty
+    folder; with ``overwrite`` a non-empty folder only if coopmanip wrote it (:func:`written_by_coopmanip`).
+    Creates nothing; returns the path absolute and normalised."""
     out_dir = Path(os.path.abspath(Path(out_dir).expanduser()))
     if not out_dir.name:
         raise ResultsError(f"{out_dir}: not a folder name; choose another --out")
     if out_dir.exists() and not out_dir.is_dir():
         raise ResultsError(f"{out_dir}: exists and is not a directory")
+    cwd = Path(os.path.abspath(os.getcwd()))
+    if out_dir.is_dir() and (cwd == out_dir or out_dir in cwd.parents):
+        raise ResultsError(f"{out_dir}: holds the current folder, and the finished output replaces it with one "
+                           "rename (the shell would be left in a removed folder): run from another folder or choose "
+                           "another --out")
     if out_dir.is_dir() and any(out_dir.iterdir()):
         if not overwrite:
             raise ResultsError(f"{out_dir}: exists and is not empty; choose another --out or pass --force")
@@ -226,10 +231,6 @@ def check_out_dir(out_dir: Path, *, overwrite: bool = False) -> Path:
             raise ResultsError(f"{out_dir}: is not empty and is not a folder coopmanip wrote (no run's summary.json, "
                                "reproduce.json or campaign.json); --force replaces only coopmanip's own output: "
                                "choose another --out")
-        cwd = Path(os.path.abspath(os.getcwd()))
-        if cwd == out_dir or out_dir in cwd.parents:
-            raise ResultsError(f"{out_dir}: holds the current folder; --force will not replace it: run from "
-                               "another folder or choose another --out")
     return out_dir
 
 
@@ -472,6 +473,8 @@ def load_run(out_dir: Path) -> SavedRun:
     """Read a run directory written by :func:`write_run` (plain data only, never pickle), checked:
     arrays by :func:`check_arrays`, summary.json by :func:`check_summary`."""
     out_dir = Path(out_dir).expanduser()
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ResultsError(f"{out_dir}: is a file, not a run directory (the folder `coopmanip run --out` wrote)")
     if not out_dir.is_dir():
         raise ResultsError(f"{out_dir}: no such run directory")
     summary = _read_json(out_dir / SUMMARY_FILE)
