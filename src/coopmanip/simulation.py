@@ -116,8 +116,8 @@ def control_steps(duration: float, dt: float, *, n: int, n_q: int, m: int) -> in
     :data:`MAX_RECORDING_BYTES` (a memory error later, after minutes of work)."""
     if not (math.isfinite(duration) and math.isfinite(dt) and dt > 0):
         raise SimulationError(f"duration: {duration!r} s at dt = {dt!r} s; both must be finite and positive")
-    steps = duration / dt
-    if round(steps) < 1:
+    steps = duration / dt  # may overflow to inf for a dt near zero: then beyond the memory limit below
+    if math.isfinite(steps) and round(steps) < 1:
         raise SimulationError(f"duration: {duration:g} s is shorter than one control period {dt:g} s")
     need = recording_bytes(min(steps, 2**62), n=n, n_q=n_q, m=m)
     if need > MAX_RECORDING_BYTES:

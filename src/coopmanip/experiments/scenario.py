@@ -33,9 +33,9 @@ Sections (defaults in brackets):
   joint; with arms from URDF an assumption, :data:`SPATIAL_COULOMB`, :data:`SPATIAL_VISCOUS`.
 * ``[task]``: a straight line ``x_start`` → ``x_end`` (planar default [0.20, 0.35, 0°] →
   [0.25, 0.40, 0°], paper §6; 6 numbers in space) or ``waypoints`` with ``times`` and
-  ``timing`` ["through"], quintic timing, ``duration`` [5 s], ``min_sigma`` [0.03]: the
-  smallest arm-Jacobian singular value accepted along the path (the default path keeps
-  ≈ 0.12), ``pitch_margin`` [10°] (:class:`TaskSpec`).
+  ``timing`` ["through"], quintic timing, ``duration`` [5 s; 1 µs to 600 s,
+  :data:`MAX_TASK_DURATION`], ``min_sigma`` [0.03]: the smallest arm-Jacobian singular value accepted along the
+  path (the default path keeps ≈ 0.12), ``pitch_margin`` [10°] (:class:`TaskSpec`).
 * ``[disturbance]``: ``kind`` ["paper" planar, "effort" with arms from URDF] or "none",
   ``scale`` [1] (:class:`DisturbanceSpec`).
 * ``[sensors]``: Gaussian noise standard deviations ``q`` (rad), ``dq`` (rad/s),
@@ -595,6 +595,14 @@ class PlantSpec(_Spec):
     object_mass_scale: float = Field(1.2, gt=0, le=10)
 
 
+#: The longest task (s). The build checks the whole path, one pose every 5 ms, however short the run
+#: (:func:`coopmanip.experiments.build.check_task_path`): 120 001 poses at 600 s, under a minute of inverse
+#: kinematics for the planar arms; at 10⁶ s (the range of other numbers) it would run for a day.
+MAX_TASK_DURATION = 600.0
+#: The shortest task (s): far shorter, the quintic's derivatives (∝ 1/T²) overflow.
+MIN_TASK_DURATION = 1e-6
+
+
 class TaskSpec(_Spec):
     """The desired object path; poses in m and degrees.
 
@@ -612,7 +620,7 @@ class TaskSpec(_Spec):
     waypoints: list[Pose] | None = None
     times: list[float] | None = None
     timing: Literal["through", "stop"] = "through"
-    duration: float = Field(PAPER_TASK_DURATION, gt=0)
+    duration: float = Field(PAPER_TASK_DURATION, ge=MIN_TASK_DURATION, le=MAX_TASK_DURATION)
     min_sigma: float = Field(0.03, ge=0)
     pitch_margin: float = Field(math.degrees(PITCH_MARGIN), gt=0, lt=90)
 
@@ -934,7 +942,9 @@ class Scenario(_Spec):
                 f"give a time in [0, {self.task.duration:g}]"
             )
         if self.simulation.dt > self.duration:
-            raise ValueError(f"simulation.dt: {self.simulation.dt:g} s is longer than the run ({self.duration:g} s)")
+            key = "simulation.duration" if self.simulation.duration is not None else "task.duration"
+            raise ValueError(f"simulation.dt: {self.simulation.dt:g} s is longer than the run ({key} = "
+                             f"{self.duration:g} s)")
         self._fits_in_memory()
         if self.controller.kind == "hybrid" and not self.squeeze.enabled:
             raise ValueError(
