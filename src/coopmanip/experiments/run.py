@@ -65,10 +65,12 @@ def lpv_validity(arrays: Mapping[str, np.ndarray], rho_bound, rate_bound, *, col
         out_of = np.abs(values) > bound
         bad = np.flatnonzero(out_of.any(axis=1))
         peak = np.abs(values).max(axis=0)
+        with np.errstate(all="ignore"):  # ν = 0 is allowed (any rate is an infinite fraction), ν = 1e-300 overflows
+            fraction = np.where(bound > 0, peak / bound, np.where(peak > 0, np.inf, 0.0))
         return {
             "max_abs": peak.tolist(),
             "bound": bound.tolist(),
-            "max_fraction_of_bound": float((peak / bound).max()),
+            "max_fraction_of_bound": float(fraction.max()),
             "first_violation_t": float(t[bad[0]]) if bad.size else None,
             "ok": bool(bad.size == 0),
         }

@@ -434,7 +434,7 @@ def _is_real(v) -> bool:
 def check_summary(summary: Mapping[str, Any], n: int, path: Path | str = SUMMARY_FILE) -> None:
     """The fields of summary.json that ``coopmanip report`` reads have their types: ``t_r`` a number > 0
     (or null), ``indexes`` numbers, ``configuration`` and ``controller`` tables, ``lpv_validity`` null or
-    bounds per scheduled coordinate of an n-dimensional pose. :class:`ResultsError` naming the field."""
+    bounds per scheduled coordinate of an n-dimensional pose (P's > 0, ν's ≥ 0). :class:`ResultsError` naming the field."""
 
     def bad(field_: str, want: str, got) -> ResultsError:
         return ResultsError(f"{path}: {field_} must be {want}, got {json.dumps(got)[:60]}; the file was edited or "
@@ -461,11 +461,12 @@ def check_summary(summary: Mapping[str, Any], n: int, path: Path | str = SUMMARY
     if not (isinstance(columns, list) and columns and all(isinstance(c, int) and not isinstance(c, bool)
                                                           and 0 <= c < n for c in columns)):
         raise bad("lpv_validity.columns", f"a list of pose coordinates 0 … {n - 1}", columns)
-    for key in ("rho_in_P", "rate_within_nu"):
+    for key, floor in (("rho_in_P", "> 0"), ("rate_within_nu", "≥ 0")):  # ν = 0 is a scenario's right
         part = validity.get(key)
         bound = part.get("bound") if isinstance(part, dict) else None
-        if not (isinstance(bound, list) and len(bound) == len(columns) and all(_is_real(b) and b > 0 for b in bound)):
-            raise bad(f"lpv_validity.{key}.bound", f"{len(columns)} numbers > 0 (one per scheduled coordinate)",
+        if not (isinstance(bound, list) and len(bound) == len(columns)
+                and all(_is_real(b) and (b > 0 if floor == "> 0" else b >= 0) for b in bound)):
+            raise bad(f"lpv_validity.{key}.bound", f"{len(columns)} numbers {floor} (one per scheduled coordinate)",
                       bound)
 
 
