@@ -353,15 +353,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 @contextlib.contextmanager
 def _failing_well() -> Iterator[None]:
-    """While a command runs: SIGTERM unwinds like Ctrl-C (temporaries removed), and each Python warning is one
-    ``coopmanip: warning:`` line (no source lines)."""
-    def show(message, category, filename, lineno, file=None, line=None):
+    """While a command runs: SIGTERM unwinds like Ctrl-C (temporaries removed), and each Python warning becomes
+    one ``coopmanip: warning:`` line (no source lines), printed when the command has finished. A command that
+    fails prints its one error line alone: the numerical warnings on the way to a NaN say less than the error."""
+    held: list[str] = []
+
+    def hold(message, category, filename, lineno, file=None, line=None):
         text = " ".join(str(message).split())
-        _warn(f"{text} ({category.__name__}, {Path(filename).name}:{lineno})")
+        held.append(f"{text} ({category.__name__}, {Path(filename).name}:{lineno})")
 
     with sigterm_unwinds(), warnings.catch_warnings():
-        warnings.showwarning = show
+        warnings.showwarning = hold
         yield
+    for text in held:
+        _warn(text)
 
 
 def _unexpected(err: BaseException, args) -> str:
