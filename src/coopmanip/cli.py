@@ -352,10 +352,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 @contextlib.contextmanager
-def _failing_well() -> Iterator[None]:
-    """While a command runs: SIGTERM unwinds like Ctrl-C (temporaries removed), and each Python warning becomes
-    one ``coopmanip: warning:`` line (no source lines), printed when the command has finished. A command that
-    fails prints its one error line alone: the numerical warnings on the way to a NaN say less than the error."""
+def _failing_well() -> Iterator[list[str]]:
+    """While a command runs: SIGTERM unwinds like Ctrl-C (temporaries removed), and each Python warning is held
+    as one line of text (no source lines), yielded for :func:`main` to print once the command has succeeded. A
+    command that fails prints its one error line alone: the numerical warnings on the way to a NaN say less."""
     held: list[str] = []
 
     def hold(message, category, filename, lineno, file=None, line=None):
@@ -364,9 +364,7 @@ def _failing_well() -> Iterator[None]:
 
     with sigterm_unwinds(), warnings.catch_warnings():
         warnings.showwarning = hold
-        yield
-    for text in held:
-        _warn(text)
+        yield held
 
 
 def _unexpected(err: BaseException, args) -> str:
@@ -401,10 +399,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_ERROR
     args.argv = argv
     try:
-        with _failing_well():
+        with _failing_well() as held:
             status = args.func(args)
             sys.stdout.flush()  # a closed pipe is found here, not at exit
-            return status
+        for text in held if status in (EXIT_OK, EXIT_FAILED_CASES) else ():
+            _warn(text)
+        return status
     except BrokenPipeError:  # the reader went away (`coopmanip list | head -1`): nothing more to say
         _silence_stdout()
         return 128 + signal.SIGPIPE
