@@ -467,6 +467,9 @@ class ObjectSpec(_Spec):
             raise ValueError("inertia: required (kg m² about the COM), or size = [a, b, c] (m) for a uniform box")
         if isinstance(self.inertia, float) and not self.inertia > 0:
             raise ValueError(f"inertia: must be > 0, got {self.inertia!r}")
+        if self.size is not None and not min(self.inertia_tensor()[i][i] for i in range(3)) > 0:
+            raise ValueError(f"size: a uniform box of {self.size} m and {self.mass:g} kg has a zero moment of inertia "
+                             "(m/12 (b² + c²) underflows); give a larger box or mass")
         return self
 
     def inertia_tensor(self) -> tuple[tuple[float, ...], ...]:
