@@ -370,16 +370,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 @contextlib.contextmanager
-def _failing_well() -> Iterator[None]:
-    """While a command runs: SIGTERM unwinds like Ctrl-C (temporaries removed), and each Python warning is one
-    ``coopmanip: warning:`` line (no source lines)."""
-    def show(message, category, filename, lineno, file=None, line=None):
+def _failing_well() -> Iterator[list[str]]:
+    """While a command runs: SIGTERM unwinds like Ctrl-C (temporaries removed), and each Python warning is held
+    as one line of text (no source lines), yielded for :func:`main` to print once the command has succeeded. A
+    command that fails prints its one error line alone: the numerical warnings on the way to a NaN say less."""
+    held: list[str] = []
+
+    def hold(message, category, filename, lineno, file=None, line=None):
         text = " ".join(str(message).split())
-        _warn(f"{text} ({category.__name__}, {Path(filename).name}:{lineno})")
+        held.append(f"{text} ({category.__name__}, {Path(filename).name}:{lineno})")
 
     with sigterm_unwinds(), warnings.catch_warnings():
-        warnings.showwarning = show
-        yield
+        warnings.showwarning = hold
+        yield held
 
 
 def _unexpected(err: BaseException, args) -> str:
@@ -414,10 +417,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_ERROR
     args.argv = argv
     try:
-        with _failing_well():
+        with _failing_well() as held:
             status = args.func(args)
             sys.stdout.flush()  # a closed pipe is found here, not at exit
-            return status
+        for text in held if status in (EXIT_OK, EXIT_FAILED_CASES) else ():
+            _warn(text)
+        return status
     except BrokenPipeError:  # the reader went away (`coopmanip list | head -1`): nothing more to say
         _silence_stdout()
         return 128 + signal.SIGPIPE
