@@ -104,6 +104,37 @@ def test_compiled_equals_reference_with_a_fault_and_a_switch():
         assert np.abs(fast.arrays()[key] - value).max() <= 1e-10 * scale + 1e-15, key
 
 
+def test_compiled_equals_reference_with_a_fault_and_the_rig():
+    """A switch with friction compensation, a deadzone, encoders, filtered velocity and a wrench filter: the
+    compiled loop (whose measured object state comes from the recovery law's work once every lane has
+    switched) records the reference engine's signals, the measured ones included, and the failed joint's
+    compensation stops at the switch."""
+    import dataclasses
+
+    from coopmanip.controllers.compensation import FrictionCompensation
+    from coopmanip.simulation import SensorModel
+
+    truth = uarm2_system(viscous=(0.05,) * 3, coulomb=(0.05,) * 3)
+    truth = dataclasses.replace(truth, arms=tuple(dataclasses.replace(a, deadzone=(0.01, 0.0, 0.005))
+                                                  for a in truth.arms))
+    comp = FrictionCompensation.for_joints(6, viscous=0.03, coulomb=0.03, coulomb_velocity=0.01, velocity="measured")
+    ctl = dataclasses.replace(_controller(), compensation=comp)
+    after = recovery_controller(ctl, 0)
+    assert after.compensation.coulomb[0] == 0.0 and after.compensation.coulomb[1] == 0.03
+    plant = Plant(truth, disturbance=paper_disturbance(), fault=ActuatorFault(0, T_F))
+    sw = ControllerSwitch(after, T_F + 0.02)
+    model = SensorModel(encoder_counts=16384, velocity_cutoff=50.0, wrench_cutoff=20.0)
+    runs = [simulate(plant, ctl, 0.2, switch=sw, engine=e, sensors=SensorNoise(h=1e-2), sensor_model=model, seed=5)
+            for e in ("compiled", "reference")]
+    fast, ref = (r.arrays() for r in runs)
+    assert {"x_o_meas", "dx_o_meas", "h_oS_meas"} <= set(fast)
+    for key, value in ref.items():
+        scale = max(np.abs(value).max(), 1e-12)
+        assert np.abs(fast[key] - value).max() <= 1e-10 * scale + 1e-15, key
+    k_s = round((T_F + 0.02) / DT)
+    assert np.all(ref["tau"][k_s:, 0] == 0.0) and np.all(ref["tau_applied"][round(T_F / DT):, 0] == 0.0)
+
+
 def test_a_controller_that_never_switches_keeps_commanding_the_dead_joint():
     traj = _fault_run(0.0, switch=False, truth=uarm2_system(viscous=(0.02,) * 3, coulomb=(0.03,) * 3),
                       disturbance=paper_disturbance())
