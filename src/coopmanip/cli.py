@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Iterator, Sequence, TextIO
 
 import coopmanip
-from coopmanip.files import Terminated, sigterm_unwinds
+from coopmanip.files import Terminated, sigterm_unwinds, terminated
 
 __all__ = ["main", "build_parser"]
 
@@ -408,23 +408,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # the reader went away (`coopmanip list | head -1`): nothing more to say
         _silence_stdout()
         return 128 + signal.SIGPIPE
-    except _user_errors() as err:
-        _error(str(err))
-        return EXIT_ERROR
     except Terminated:
-        _error("terminated (SIGTERM); nothing was left half-written")
-        return 128 + signal.SIGTERM
+        return _terminated()
     except KeyboardInterrupt:
         _error("interrupted")
         return 130
+    except _user_errors() as err:
+        if terminated():  # what SIGTERM interrupted failed on the way (an import, a solver): the cause is SIGTERM
+            return _terminated()
+        _error(str(err))
+        return EXIT_ERROR
     except MemoryError:
         _error(f"{args.command}: out of memory; ask for less (a shorter run, fewer samples or a smaller chunk)")
         return EXIT_ERROR
     except Exception as err:  # the last line of defence: one line, never a traceback
+        if terminated():
+            return _terminated()
         if os.environ.get(TRACEBACK_ENV, "") not in ("", "0"):
             raise
         _error(_unexpected(err, args))
         return EXIT_ERROR
+
+
+def _terminated() -> int:
+    _error("terminated (SIGTERM); nothing was left half-written")
+    return 128 + signal.SIGTERM
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ import re
 import secrets
 import shutil
 import signal
+import sys
 import threading
 from pathlib import Path
 from typing import Iterator
@@ -29,7 +30,8 @@ try:
 except ImportError:  # pragma: no cover  (Windows)
     fcntl = None
 
-__all__ = ["atomic_file", "write_bytes_atomic", "Terminated", "sigterm_unwinds", "Busy", "claimed", "remove_stale_files", "sibling_name",
+__all__ = ["atomic_file", "write_bytes_atomic", "Terminated", "sigterm_unwinds", "terminated", "check_terminated",
+           "Busy", "claimed", "remove_stale_files", "sibling_name",
            "plain_name", "PLAIN_NAME"]
 
 #: A name that may become a file or folder name: letters, digits, ``_ . + -`` and inner spaces, at most 100
@@ -47,21 +49,57 @@ class Terminated(KeyboardInterrupt):
     writer removes its temporaries (and a campaign keeps its finished chunks)."""
 
 
+_terminated = threading.Event()
+_unwinding = threading.Event()  # sigterm_unwinds is active
+
+
 def _raise_terminated(signum, frame):
+    _terminated.set()
     raise Terminated()
+
+
+def terminated() -> bool:
+    """Whether SIGTERM arrived during the last :func:`sigterm_unwinds` block, however the code it interrupted took
+    the exception (an import it interrupts fails with ``ImportError: initialization failed``, for one)."""
+    return _terminated.is_set()
+
+
+def check_terminated() -> None:
+    """Within :func:`sigterm_unwinds`, raise :class:`Terminated` if SIGTERM arrived: for a handler that would take
+    its exception for an ordinary failure (a figure skipped, say) and carry on. Elsewhere nothing."""
+    if _unwinding.is_set() and _terminated.is_set():
+        raise Terminated()
 
 
 @contextlib.contextmanager
 def sigterm_unwinds() -> Iterator[None]:
-    """While the block runs in the main thread, SIGTERM raises :class:`Terminated` (else: nothing changes)."""
+    """While the block runs in the main thread, SIGTERM raises :class:`Terminated` (else: nothing changes). One
+    that the code it interrupted swallowed is raised again by :func:`check_terminated`: before a writer commits
+    (:func:`atomic_file`), and when the block ends; one raised where Python cannot propagate it (a weakref
+    callback, a finaliser) is not printed as an ignored exception."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    outermost = previous is not _raise_terminated
+    if outermost:
+        _terminated.clear()
+        _unwinding.set()
+    hook = sys.unraisablehook
+
+    def quiet(unraisable):
+        if not isinstance(unraisable.exc_value, Terminated):
+            hook(unraisable)
+
+    sys.unraisablehook = quiet
     try:
         yield
+        check_terminated()
     finally:
         signal.signal(signal.SIGTERM, previous)
+        sys.unraisablehook = hook
+        if outermost:
+            _unwinding.clear()
 
 
 class Busy(RuntimeError):
@@ -275,6 +313,7 @@ def atomic_file(path: Path) -> Iterator[Path]:
     tmp = path.with_name(f".{path.stem}.{secrets.token_hex(4)}.tmp{path.suffix}")
     try:
         yield tmp
+        check_terminated()  # a SIGTERM swallowed while writing: the file is not committed
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):

@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from coopmanip.files import Terminated, sigterm_unwinds
+from coopmanip.files import Terminated, sigterm_unwinds, terminated
 
 __all__ = ["add_campaign_parser", "run", "load_campaign_scenario", "EXIT_USAGE"]
 
@@ -142,19 +142,24 @@ def run(args: argparse.Namespace) -> int:
             written = out / "summary.md"
     except KeyboardInterrupt as err:
         bar.close()
-        what, status = ("terminated (SIGTERM)", 143) if isinstance(err, Terminated) else ("interrupted",
-                                                                                        EXIT_INTERRUPTED)
-        print(f"coopmanip: error: {what}; the finished chunks are kept: run the same command again to resume",
-              file=sys.stderr)
-        return status
+        return _interrupted(terminated=isinstance(err, Terminated))
     except (CampaignError, UncertaintyError, ValueError, OSError) as err:
         bar.close()
+        if terminated():  # what SIGTERM interrupted failed on the way (an import, say): the cause is SIGTERM
+            return _interrupted(terminated=True)
         for line in [ln for ln in str(err).splitlines() if ln.strip()] or [type(err).__name__]:
             print(f"coopmanip: error: {line}", file=sys.stderr)  # one line per problem, no traceback
         return EXIT_USAGE
     bar.close()
     print(written if result is not None else out)
     return 0
+
+
+def _interrupted(*, terminated: bool) -> int:
+    what, status = ("terminated (SIGTERM)", 143) if terminated else ("interrupted", EXIT_INTERRUPTED)
+    print(f"coopmanip: error: {what}; the finished chunks are kept: run the same command again to resume",
+          file=sys.stderr)
+    return status
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -20,6 +20,7 @@ from coopmanip.experiments.reference import FINDINGS, PAPER_CASES
 from coopmanip.experiments.reproduce import Reproduction
 from coopmanip.experiments.scenario import FRICTION_CALIBRATION, DEFAULT_COULOMB, DEFAULT_VISCOUS
 from coopmanip.experiments.synthesis import GameTheoryRecord, LpvRecord
+from coopmanip.files import check_terminated
 from coopmanip.io.results import atomic_directory, to_jsonable, write_json, write_run_files
 
 __all__ = ["REPORT_FILE", "REPRODUCE_FILE", "table_rows", "render_report", "write_reproduction"]
@@ -207,6 +208,7 @@ def _comparison_figures(rep: Reproduction, figures_dir: Path) -> tuple[list[Path
         try:
             paths.append(Path(job()))
         except Exception as err:  # a figure is not worth losing the runs
+            check_terminated()
             warnings.append(f"comparison figure skipped: {type(err).__name__}: {err}")
     return paths, warnings
 

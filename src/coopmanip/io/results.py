@@ -40,7 +40,7 @@ from typing import Any, Iterator, Mapping
 
 import numpy as np
 
-from coopmanip.files import Busy, claimed, sibling_name
+from coopmanip.files import Busy, check_terminated, claimed, sibling_name
 from coopmanip.model.system import CooperativeSystem
 
 __all__ = [
@@ -267,6 +267,7 @@ def atomic_directory(out_dir: Path, *, overwrite: bool = False) -> Iterator[Path
             raise ResultsError(f"{held}: cannot create: {err}") from None
         try:
             yield tmp
+            check_terminated()  # a SIGTERM swallowed while writing: the folder is not committed
             old = None
             if held.exists():
                 old = sibling_name(held, "old")
@@ -303,12 +304,14 @@ def _write_figures(arrays: Mapping, model: Mapping, directory: Path, *, title: s
     try:
         from coopmanip.io.figures import write_run_figures
     except ImportError as err:
+        check_terminated()  # SIGTERM during the import fails it: the command is ending, not the figures
         return [], [f"figures skipped: the figures module is not available ({err})"]
     try:
         directory.mkdir(exist_ok=True)
         paths = write_run_figures(arrays, directory, title=title, model=model, events=events)
         return [Path(p) for p in paths], []
     except Exception as err:  # a figure is not worth losing a finished run
+        check_terminated()
         return [], [f"figures skipped: {type(err).__name__}: {err}"]
 
 
@@ -329,7 +332,8 @@ def write_run_files(result, directory: Path, *, figures: bool = True, animation:
 
             write_animation(arrays, model, directory / "animation.gif", title=result.scenario.name)
             summary["animation"] = "animation.gif"
-        except Exception as err:
+        except Exception as err:  # nor is an animation
+            check_terminated()
             warnings.append(f"animation skipped: {type(err).__name__}: {err}")
     summary["figures"] = [str(p.relative_to(directory)) for p in fig_paths if p.is_relative_to(directory)]
     np.savez(directory / TRAJECTORY_FILE, **arrays)
