@@ -177,8 +177,12 @@ WRONG_TYPE = st.one_of(
     st.text(st.characters(codec="utf-8", exclude_categories=("Cs",)), max_size=6).map(json.dumps),
 )
 LISTS = st.lists(st.one_of(NON_FINITE, HUGE, NEGATIVE), min_size=1, max_size=7).map(lambda xs: f"[{', '.join(xs)}]")
-#: Mostly invalid for every field: NaN, ±inf, huge, negative, empty, wrong-typed, and lists of such.
-VALUES = st.one_of(NON_FINITE, HUGE, HUGE_INT, NEGATIVE, EMPTY, WRONG_TYPE, LISTS)
+#: At the edges of the range, often valid: the largest allowed magnitude and the smallest floats (a degree that
+#: underflows to 0 rad, a quotient that overflows).
+EDGES = st.sampled_from(["1e6", "-1e6", "999999.9", "1e-300", "5e-324", "-5e-324", "[5e-324, 5e-324, 5e-324]",
+                         "[1e6, 1e6, 1e6]", "[0, 0, 0]"])
+#: Mostly invalid for every field: NaN, ±inf, huge, negative, empty, wrong-typed, lists of such; and the edges.
+VALUES = st.one_of(NON_FINITE, HUGE, HUGE_INT, NEGATIVE, EMPTY, WRONG_TYPE, LISTS, EDGES)
 
 
 def _check_outcome(code: int, err: str, out: Path, *, field: str, left: list[str]) -> None:
@@ -277,7 +281,7 @@ def test_a_bad_value_in_a_scenario_file_is_one_line_exit_2_and_writes_nothing(pa
         code, _, err = cli(["run", scenario, "--set", SHORT, "--out", out, "--no-figures", "-q"])
         _check_outcome(code, err, out, field=path[-1], left=["in", "in/case.toml"])
         if code == 2 and "(with --set): " not in err:
-            assert "case.toml" in err or path[-1] in err or "task path" in err, err  # the file, or the field
+            assert "case.toml" in err or path[-1] in err or re.search(r"\bt = [0-9.]+ s", err), err  # file, field, time
 
 
 #: Every quantity of [uncertainty], each as a whole distribution and by each key a distribution may have.
@@ -440,15 +444,15 @@ def test_a_lost_scheduler_keeps_the_finished_chunks_and_the_same_command_resumes
 # --- runs killed while they write -------------------------------------------------------------------
 
 
-def _killed_while_writing(parent: Path, sig: int) -> subprocess.Popen:
-    """A run (figures and an animation: seconds of writing) into ``parent/a``, sent ``sig`` while its hidden
-    temporary folder exists."""
+def _killed_while_writing(parent: Path, sig: int, delay: float = 0.2) -> subprocess.Popen:
+    """A run (figures and an animation: seconds of writing) into ``parent/a``, sent ``sig`` ``delay`` s after its
+    hidden temporary folder appears."""
     run = subprocess.Popen([sys.executable, "-m", "coopmanip.cli", "run", "uarm2-full-game", "--set",
                             "simulation.duration=0.2", "--animate", "--out", str(parent / "a"), "-q"],
                            env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     _wait_for(lambda: any(p.name.startswith(".a.") and p.name.endswith(".tmp") for p in parent.iterdir()),
               "temporary folder", process=run)
-    time.sleep(0.2)  # well inside the figures and the animation
+    time.sleep(delay)  # inside the import of the figures module, the figures or the animation
     run.send_signal(sig)
     run.wait(timeout=120)
     return run
@@ -466,10 +470,32 @@ def test_a_killed_run_leaves_nothing_after_the_next_command(tmp_path):
     assert [p.name for p in parent.iterdir()] == ["b"]  # the killed writer's folder and lock are gone
 
 
-def test_a_terminated_run_exits_143_and_leaves_nothing(tmp_path):
-    run = _killed_while_writing(tmp_path, signal.SIGTERM)
+@pytest.mark.parametrize("delay", [0.0, 0.2, 0.8])
+def test_a_terminated_run_exits_143_and_leaves_nothing(tmp_path, delay):
+    """At 0.2 s the signal often lands in the import of the figures module, which it made fail with an
+    ImportError: the run went on without figures and exited 0."""
+    run = _killed_while_writing(tmp_path, signal.SIGTERM, delay)
     assert run.returncode == 128 + signal.SIGTERM
     assert "terminated (SIGTERM)" in one_error_line(run.stderr.read())
+    assert _listing(tmp_path) == []
+
+
+def test_a_sigterm_swallowed_by_what_it_interrupted_still_ends_the_command(tmp_path, monkeypatch):
+    """SIGTERM inside an import makes it fail with ImportError, which a run takes for a figure it may skip: the
+    signal is remembered, and the run ends as terminated, writing nothing."""
+    from coopmanip.io import figures
+
+    def interrupted(*args, **kw):
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)  # the command's handler raises Terminated during the sleep
+            time.sleep(10)
+        except KeyboardInterrupt:
+            raise ImportError("initialization failed") from None
+        raise AssertionError("SIGTERM was not turned into an exception")
+
+    monkeypatch.setattr(figures, "write_run_figures", interrupted)
+    code, _, err = cli(["run", "uarm2-full-game", "--set", SHORT, "--out", tmp_path / "run", "-q"])
+    assert code == 128 + signal.SIGTERM and "terminated (SIGTERM)" in one_error_line(err)
     assert _listing(tmp_path) == []
 
 
@@ -535,6 +561,25 @@ def test_a_usage_error_is_one_line_exit_2(argv, words):
     assert words in one_error_line(err)
 
 
+@pytest.mark.parametrize("command", [["run", "uarm2-full-game", "--out", "{tmp}/out"],
+                                     ["campaign", "uarm2-full-game", "--samples", "2", "--out", "{tmp}/out"]])
+def test_a_failing_command_prints_its_error_line_alone(tmp_path, monkeypatch, command):
+    """The numerical warnings on the way to a NaN (a 1e-300 kg box in space did this) are held back: one line."""
+    import warnings
+
+    from coopmanip.experiments import build
+    from coopmanip.experiments.scenario import ScenarioError
+
+    def warn_then_fail(scenario, **kw):
+        warnings.warn("invalid value encountered in matmul", RuntimeWarning, stacklevel=2)
+        raise ScenarioError("t = 0.0010 s: a grasp left the workspace; the run diverged")
+
+    monkeypatch.setattr(build, "build_experiment", warn_then_fail)
+    code, _, err = cli([a.replace("{tmp}", str(tmp_path)) for a in command])
+    assert code == 2 and "the run diverged" in one_error_line(err)
+    assert _listing(tmp_path) == []
+
+
 def test_a_closed_pipe_ends_quietly():
     """``coopmanip list | head -0``: the reader is gone before the first line; no error, status 128 + SIGPIPE."""
     proc = subprocess.Popen([sys.executable, "-m", "coopmanip.cli", "list"], env=_env(), stdout=subprocess.PIPE,
@@ -565,6 +610,12 @@ def _make(tmp: Path) -> None:
     (["run", "{tmp}/huge.toml", "--out", "out"], "huge.toml: an integer of more than 4300 digits"),
     (["run", "../../x", "--out", "out"], "scenario file '../../x': no such file"),
     (["run", "uarm2-full-game", "--set", "name=../../x", "--out", "out"], "name: must be a plain name"),
+    (["run", "uarm2-full-game", "--set", "task.duration=1e5", "--set", SHORT, "--out", "out"],
+     "task.duration: must be less than or equal to 600"),  # its path check alone took a day
+    (["run", "uarm2-full-game", "--set", "task.duration=1e-300", "--set", SHORT, "--out", "out"],
+     "task.duration: must be greater than or equal to"),  # the quintic overflowed: warnings, then a divergence
+    (["run", "uarm2-full-game", "--set", "simulation.dt=5e-324", "--set", SHORT, "--out", "out"],
+     "is inf control steps"),  # an OverflowError counting them
     (["run", "uarm2-full-game", "--set", "controller", "--out", "out"], "expected dotted.key=value"),
     (["run", "uarm2-full-game", "--set", "controller.gamma.x=1", "--out", "out"], "controller.gamma is a value"),
     (["run", "uarm2-full-game", "--set", SHORT, "--out", "file"], "file: exists and is not a directory"),
@@ -616,6 +667,18 @@ def test_out_dot_is_refused_in_an_empty_folder_and_in_a_run(tmp_path, monkeypatc
         code, _, err = cli(["run", "uarm2-full-game", "--set", SHORT, "--out", out, "--force", "--no-figures", "-q"])
         assert code == 2 and "holds the current folder" in one_error_line(err)
     assert {p.name: p.read_bytes() for p in (tmp_path / "run").iterdir()} == before
+
+
+@pytest.mark.parametrize("nu", ["[0, 0, 0]", "[5e-324, 5e-324, 5e-324]"])
+def test_a_run_whose_rate_bound_is_zero_is_written_and_read_back(tmp_path, nu):
+    """ν = 0 is allowed (the schema's ≥ 0) and ν = 5e-324° is 0 rad: the run's summary held a bound that
+    ``coopmanip report`` refused as damaged, after divide-by-zero warnings."""
+    out = tmp_path / "run"
+    code, _, err = cli(["run", "uarm2-full-lpv", *_sets([SHORT, "controller.grid_points=2", f"controller.rate_bound={nu}"]),
+                        "--out", out, "--no-figures", "-q"])
+    assert code == 0 and err == ""
+    code, text, err = cli(["report", out])
+    assert code == 0 and err == "" and "|rho_dot| <= nu: NO (max inf %)" in text
 
 
 def test_a_stale_lock_beside_the_output_is_removed_and_a_foreign_file_is_kept(tmp_path):
