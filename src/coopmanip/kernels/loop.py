@@ -150,27 +150,28 @@ def _measure(sensors, Sw, k, dt, W, h, Z, alive, qm, dqm, hm):
 
 
 @lane_kernel
-def _measured_squeeze(lever, hm, hs, rec, k, record):
-    """The squeeze part of the measured wrenches at the measured pose (``lever``: the controller's
-    chain), ``Σ|h_oS|`` into ``hs[3]`` and, when recording, ``h_oS`` into ``rec.h_oS_m[k]``."""
-    nq, L = hm.shape[0], hm.shape[1]
+def _object_squeeze(lever, h, hs, h_oS, k, record):
+    """The squeeze part of the wrenches ``h`` (n_q, L) at the object's COM (``lever``: grasp levers of a
+    chain): the mean object wrench into ``hs[0:3]``, ``Σ|h_oS|`` into ``hs[3]`` and, when recording,
+    ``h_oS`` into ``h_oS[k]``. The plant's true squeeze and the measured one at the measured pose."""
+    nq, L = h.shape[0], h.shape[1]
     m = nq // 3
     for r in range(4):
         for l in range(L):
             hs[r, l] = 0.0
     for i in range(m):
         for l in range(L):
-            hs[0, l] += hm[3 * i, l] / m
-            hs[1, l] += hm[3 * i + 1, l] / m
-            hs[2, l] += (-lever[i, 1, l] * hm[3 * i, l] + lever[i, 0, l] * hm[3 * i + 1, l] + hm[3 * i + 2, l]) / m
+            hs[0, l] += h[3 * i, l] / m
+            hs[1, l] += h[3 * i + 1, l] / m
+            hs[2, l] += (-lever[i, 1, l] * h[3 * i, l] + lever[i, 0, l] * h[3 * i + 1, l] + h[3 * i + 2, l]) / m
     for i in range(m):
         for l in range(L):
-            s0 = hm[3 * i, l] - hs[0, l]
-            s1 = hm[3 * i + 1, l] - hs[1, l]
-            s2 = (-lever[i, 1, l] * hm[3 * i, l] + lever[i, 0, l] * hm[3 * i + 1, l] + hm[3 * i + 2, l]) - hs[2, l]
+            s0 = h[3 * i, l] - hs[0, l]
+            s1 = h[3 * i + 1, l] - hs[1, l]
+            s2 = (-lever[i, 1, l] * h[3 * i, l] + lever[i, 0, l] * h[3 * i + 1, l] + h[3 * i + 2, l]) - hs[2, l]
             hs[3, l] += abs(s0) + abs(s1) + abs(s2)
             if record:
-                rec.h_oS_m[k, 3 * i, l], rec.h_oS_m[k, 3 * i + 1, l], rec.h_oS_m[k, 3 * i + 2, l] = s0, s1, s2
+                h_oS[k, 3 * i, l], h_oS[k, 3 * i + 1, l], h_oS[k, 3 * i + 2, l] = s0, s1, s2
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -358,27 +359,12 @@ def _closed_loop(St, Sn, ctrl, D, shared, sensors, hz, nv, out, rec, F, recovery
         Km = K if first_law else Kb  # the controller's work holding the measured object state
         _fail(alive, out, cbad, STATUS_UNREACHABLE, k)
         if record or hz.measured_indexes:
-            _measured_squeeze(Km.chain.lever, hm, Sw.hs, rec, k, record)
+            _object_squeeze(Km.chain.lever, hm, Sw.hs, rec.h_oS_m, k, record)
         _apply_faults(F, k, tau, applied)
         # the true wrench under the delivered torque (same state, same factorisation)
         dynamics_solve(St, W, applied, td, ddx, h)
         # indexes: squeeze part of h at the object's COM, errors (trapezoid), |τ| (zero-order hold)
-        for r in range(4):
-            for l in range(L):
-                hs[r, l] = 0.0
-        for i in range(m):
-            for l in range(L):
-                hs[0, l] += h[3 * i, l] / m
-                hs[1, l] += h[3 * i + 1, l] / m
-                hs[2, l] += (-W.lever[i, 1, l] * h[3 * i, l] + W.lever[i, 0, l] * h[3 * i + 1, l] + h[3 * i + 2, l]) / m
-        for i in range(m):
-            for l in range(L):
-                s0 = h[3 * i, l] - hs[0, l]
-                s1 = h[3 * i + 1, l] - hs[1, l]
-                s2 = (-W.lever[i, 1, l] * h[3 * i, l] + W.lever[i, 0, l] * h[3 * i + 1, l] + h[3 * i + 2, l]) - hs[2, l]
-                hs[3, l] += abs(s0) + abs(s1) + abs(s2)
-                if record:
-                    rec.h_oS[k, 3 * i, l], rec.h_oS[k, 3 * i + 1, l], rec.h_oS[k, 3 * i + 2, l] = s0, s1, s2
+        _object_squeeze(W.lever, h, hs, rec.h_oS, k, record)
         reference(ctrl, t, K.ref)
         for j in range(3):
             xd[j], dxd[j] = K.ref[0, j], K.ref[1, j]
