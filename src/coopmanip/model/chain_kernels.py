@@ -373,6 +373,20 @@ def newton_advance(R_t, p_t, R, p, J_c, cand, q, J, err, phase, max_step, tolera
 
 
 @njit(**_INLINE)
+def _body_rate_matrix(x_o, dx_o, Eb, Ebd) -> None:
+    """``E_b(φ)`` of ``ω_b = E_b φ̇`` (the angular velocity in the object's frame, roll-pitch-yaw ``φ``)
+    and its time derivative ``Ė_b`` into ``Eb`` and ``Ebd``."""
+    cr, sr, cp, sp = np.cos(x_o[3]), np.sin(x_o[3]), np.cos(x_o[4]), np.sin(x_o[4])
+    dr, dp = dx_o[3], dx_o[4]
+    Eb[0, 0], Eb[0, 1], Eb[0, 2] = 1.0, 0.0, -sp
+    Eb[1, 0], Eb[1, 1], Eb[1, 2] = 0.0, cr, sr * cp
+    Eb[2, 0], Eb[2, 1], Eb[2, 2] = 0.0, -sr, cr * cp
+    Ebd[0, 0], Ebd[0, 1], Ebd[0, 2] = 0.0, 0.0, -cp * dp
+    Ebd[1, 0], Ebd[1, 1], Ebd[1, 2] = 0.0, -sr * dr, cr * cp * dr - sr * sp * dp
+    Ebd[2, 0], Ebd[2, 1], Ebd[2, 2] = 0.0, -cr * dr, -sr * cp * dr - cr * sp * dp
+
+
+@njit(**_INLINE)
 def _object_frame(x_o, dx_o, R, E, Ed, w) -> None:
     """``R(φ)``, ``E(φ)``, ``Ė``, ``ω = E φ̇`` (:mod:`coopmanip.model.objects`)."""
     rotation_rpy(x_o[3], x_o[4], x_o[5], R)
@@ -443,15 +457,8 @@ def constrained_accelerations(x_o, dx_o, dq, J_tip, M, bias, tip_acc, tau, visco
     R, E, Ed, w = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty(3)
     _object_frame(x_o, dx_o, R, E, Ed, w)
     # object: M_o = blockdiag(m I, E_bᵀ I E_b) and f_o = −C_o ẋ_o − g_o = [m g; −E_bᵀ (I Ė_b φ̇ + ω_b × I ω_b)]
-    cr, sr, cp, sp = np.cos(x_o[3]), np.sin(x_o[3]), np.cos(x_o[4]), np.sin(x_o[4])
-    dr, dp = dx_o[3], dx_o[4]
     Eb, Ebd = np.empty((3, 3)), np.empty((3, 3))
-    Eb[0, 0], Eb[0, 1], Eb[0, 2] = 1.0, 0.0, -sp
-    Eb[1, 0], Eb[1, 1], Eb[1, 2] = 0.0, cr, sr * cp
-    Eb[2, 0], Eb[2, 1], Eb[2, 2] = 0.0, -sr, cr * cp
-    Ebd[0, 0], Ebd[0, 1], Ebd[0, 2] = 0.0, 0.0, -cp * dp
-    Ebd[1, 0], Ebd[1, 1], Ebd[1, 2] = 0.0, -sr * dr, cr * cp * dr - sr * sp * dp
-    Ebd[2, 0], Ebd[2, 1], Ebd[2, 2] = 0.0, -cr * dr, -sr * cp * dr - cr * sp * dp
+    _body_rate_matrix(x_o, dx_o, Eb, Ebd)
     wb, ab, Iw, Ia, wIw = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3)
     for a in range(3):
         wb[a] = Eb[a, 0] * dx_o[3] + Eb[a, 1] * dx_o[4] + Eb[a, 2] * dx_o[5]
@@ -704,15 +711,8 @@ def reduced_chain(x_o, dx_o, r_body, mass, inertia, gravity, J_tip, Jdot_tip, ti
         W[a, a] = 1.0
         for b in range(3):
             W[3 + a, 3 + b] = E[a, b]
-    cr, sr, cp, sp = np.cos(x_o[3]), np.sin(x_o[3]), np.cos(x_o[4]), np.sin(x_o[4])
-    dr, dp = dx_o[3], dx_o[4]
     Eb, Ebd = np.empty((3, 3)), np.empty((3, 3))
-    Eb[0, 0], Eb[0, 1], Eb[0, 2] = 1.0, 0.0, -sp
-    Eb[1, 0], Eb[1, 1], Eb[1, 2] = 0.0, cr, sr * cp
-    Eb[2, 0], Eb[2, 1], Eb[2, 2] = 0.0, -sr, cr * cp
-    Ebd[0, 0], Ebd[0, 1], Ebd[0, 2] = 0.0, 0.0, -cp * dp
-    Ebd[1, 0], Ebd[1, 1], Ebd[1, 2] = 0.0, -sr * dr, cr * cp * dr - sr * sp * dp
-    Ebd[2, 0], Ebd[2, 1], Ebd[2, 2] = 0.0, -cr * dr, -sr * cp * dr - cr * sp * dp
+    _body_rate_matrix(x_o, dx_o, Eb, Ebd)
     Iw = np.empty(3)
     for a in range(3):
         s = 0.0
