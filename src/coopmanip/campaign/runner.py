@@ -144,6 +144,7 @@ __all__ = [
     "sample_case",
     "read_results",
     "uses_batched_kernel",
+    "horizon_steps",
 ]
 
 FORMAT = "coopmanip-campaign/1"
@@ -352,20 +353,26 @@ def _own(values):
     return type(values)(*fields)
 
 
-def chunk_job(inputs: CampaignInputs, uncertainty: UncertaintySpec, seed: int, *,
-              threads: int | None = None) -> ChunkJob:
-    """Pack ``inputs`` once for :func:`run_chunk` (checks the horizon against ``dt``)."""
-    ctrl = inputs.controller
+def horizon_steps(inputs: CampaignInputs) -> tuple[float, int, int]:
+    """``(dt, steps, r_steps)`` of a campaign's run and index horizon; :class:`CampaignError` unless ``dt`` is
+    the controller's sampling period, the run at least one period and ``t_r`` a multiple of ``dt`` within it."""
     dt = float(inputs.dt)
-    if not math.isclose(dt, ctrl.dt, rel_tol=1e-12):
-        raise CampaignError(f"dt: {dt:g} s differs from the controller's sampling period {ctrl.dt:g} s")
-    steps = int(round(inputs.duration / dt))
-    r_steps = int(round(inputs.t_r / dt))
+    if not math.isclose(dt, inputs.controller.dt, rel_tol=1e-12):
+        raise CampaignError(f"dt: {dt:g} s differs from the controller's sampling period {inputs.controller.dt:g} s")
+    steps, r_steps = int(round(inputs.duration / dt)), int(round(inputs.t_r / dt))
     if steps < 1:
         raise CampaignError(f"duration: {inputs.duration:g} s is shorter than one control period {dt:g} s")
     if not 1 <= r_steps <= steps or not math.isclose(r_steps * dt, inputs.t_r, rel_tol=1e-9):
         raise CampaignError(f"t_r: {inputs.t_r:g} s must be a multiple of dt = {dt:g} s within the run "
                             f"(0, {inputs.duration:g} s]")
+    return dt, steps, r_steps
+
+
+def chunk_job(inputs: CampaignInputs, uncertainty: UncertaintySpec, seed: int, *,
+              threads: int | None = None) -> ChunkJob:
+    """Pack ``inputs`` once for :func:`run_chunk` (checks the horizon against ``dt``)."""
+    ctrl = inputs.controller
+    dt, steps, r_steps = horizon_steps(inputs)
     system = inputs.system
     dist = inputs.disturbance if inputs.disturbance is not None else _zero_disturbance(system.n_q)
     if not isinstance(dist, WindowedSineDisturbance):

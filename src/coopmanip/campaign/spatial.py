@@ -297,22 +297,14 @@ def _digest(h, obj) -> None:
 
 def sample_job(inputs, uncertainty: UncertaintySpec, seed: int) -> SampleJob:
     """The per-sample job of campaign inputs (:class:`coopmanip.campaign.runner.CampaignInputs`)."""
-    from coopmanip.campaign.runner import CampaignError
+    from coopmanip.campaign.runner import CampaignError, horizon_steps
 
     if inputs.fault is not None:
         raise CampaignError("faults: campaigns over actuator faults run on the compiled planar path; the "
                             "per-sample path of arms from URDF does not model them yet (a single run does)")
 
     ctrl = inputs.controller
-    dt = float(inputs.dt)
-    if not math.isclose(dt, ctrl.dt, rel_tol=1e-12):
-        raise CampaignError(f"dt: {dt:g} s differs from the controller's sampling period {ctrl.dt:g} s")
-    steps, r_steps = int(round(inputs.duration / dt)), int(round(inputs.t_r / dt))
-    if steps < 1:
-        raise CampaignError(f"duration: {inputs.duration:g} s is shorter than one control period {dt:g} s")
-    if not 1 <= r_steps <= steps or not math.isclose(r_steps * dt, inputs.t_r, rel_tol=1e-9):
-        raise CampaignError(f"t_r: {inputs.t_r:g} s must be a multiple of dt = {dt:g} s within the run "
-                            f"(0, {inputs.duration:g} s]")
+    _, steps, r_steps = horizon_steps(inputs)
     system = inputs.system
     if isinstance(system.obj, SpatialObject):
         check_spatial_uncertainty(uncertainty)
