@@ -176,6 +176,29 @@ def measured_arrays(arrays) -> dict[str, np.ndarray]:
 ENGINES = ("compiled", "reference")
 
 
+def compiled_engine_refusal(plant_system, controller) -> str | None:
+    """Why the compiled kernels cannot run this closed loop, or ``None`` when they can.
+
+    The one rule every caller uses (:func:`simulate`, the scenario build, campaigns): the kernels
+    model planar analytic arms (:class:`coopmanip.model.arm.Arm`) tracking a straight line with
+    quintic timing (:class:`coopmanip.task.QuinticTask`); anything else runs on the reference engine.
+    """
+    from coopmanip.task import QuinticTask
+
+    if not (is_analytic_planar(plant_system) and is_analytic_planar(controller.system)):
+        return "the compiled kernels model planar analytic arms (coopmanip.model.arm.Arm) only"
+    if not isinstance(controller.task, QuinticTask):
+        return (f"the compiled kernels track a straight line with quintic timing (QuinticTask) only, "
+                f"not a {type(controller.task).__name__}")
+    return None
+
+
+def choose_engine(plant_system, controller) -> str:
+    """``"compiled"`` where the kernels model the closed loop (:func:`compiled_engine_refusal`), else
+    ``"reference"``."""
+    return "reference" if compiled_engine_refusal(plant_system, controller) else "compiled"
+
+
 def simulate(
     plant: Plant,
     controller: CooperativeController,
@@ -185,13 +208,14 @@ def simulate(
     sensor_model: SensorModel = SensorModel(),
     seed: int = 0,
     progress: Callable[[float], None] | None = None,
-    engine: str = "compiled",
+    engine: str | None = None,
     switch: ControllerSwitch | None = None,
 ) -> Trajectory:
     """Run the closed loop from the task's start at rest for ``duration`` seconds.
 
-    ``engine="compiled"`` (default) runs plant and controller in compiled code
-    (:mod:`coopmanip.kernels`, planar analytic arms); ``"reference"`` runs the plant and
+    ``engine=None`` (default) picks the engine by :func:`choose_engine`. ``"compiled"`` runs plant
+    and controller in compiled code (:mod:`coopmanip.kernels`: planar analytic arms on a
+    straight-line task; anything else is refused, naming why); ``"reference"`` runs the plant and
     the controller step by step: the numpy modules (slow, the readable oracle), or, for a
     spatial object held by URDF arms, the same equations through Pinocchio and the
     compiled chain algebra of :mod:`coopmanip.model.spatial_chain` (tested against the
@@ -206,12 +230,12 @@ def simulate(
     dt = controller.dt
     system = plant.system
     steps = control_steps(duration, dt, n=system.n, n_q=system.n_q, m=system.m)
+    if engine is None:
+        engine = choose_engine(system, controller)
     if engine == "compiled":
-        if not (is_analytic_planar(plant.system) and is_analytic_planar(controller.system)):
-            raise ValueError(
-                "engine='compiled': the compiled kernels model planar analytic arms (coopmanip.model.arm.Arm) "
-                "only; use engine='reference' for URDF arms or spatial systems"
-            )
+        refusal = compiled_engine_refusal(system, controller)
+        if refusal is not None:
+            raise ValueError(f"engine='compiled': {refusal}; use engine='reference' (or leave engine out)")
         return _simulate_compiled(plant, controller, steps, sensors, sensor_model, seed, progress, switch)
     if engine != "reference":
         raise ValueError(f"engine: {engine!r} is not one of {ENGINES}")

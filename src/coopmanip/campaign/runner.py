@@ -240,12 +240,10 @@ def campaign_inputs(scenario) -> CampaignInputs:
 
 def uses_batched_kernel(inputs: CampaignInputs) -> bool:
     """Whether the batched compiled kernel models the campaign: planar analytic arms on a straight-line
-    task; else the per-sample path (:mod:`coopmanip.campaign.spatial`)."""
-    from coopmanip.model.system import is_analytic_planar
-    from coopmanip.task import QuinticTask
+    task (:func:`coopmanip.simulation.choose_engine`); else the per-sample path (:mod:`coopmanip.campaign.spatial`)."""
+    from coopmanip.simulation import choose_engine
 
-    return (is_analytic_planar(inputs.system) and is_analytic_planar(inputs.controller.system)
-            and isinstance(inputs.controller.task, QuinticTask))
+    return choose_engine(inputs.system, inputs.controller) == "compiled"
 
 
 def _job(inputs: CampaignInputs, uncertainty: UncertaintySpec, seed: int):

@@ -40,11 +40,11 @@ from coopmanip.experiments.scenario import BUNDLED_ARMS, Scenario, ScenarioError
 from coopmanip.experiments.synthesis import SynthesisRecord, synthesize
 from coopmanip.model.arm import Arm, KinematicsError
 from coopmanip.model.objects import SpatialObject
-from coopmanip.model.system import CooperativeSystem, RigidObject, SystemError_, is_analytic_planar, joint_state
+from coopmanip.model.system import CooperativeSystem, RigidObject, SystemError_, joint_state
 from coopmanip.model.uarm2 import uarm2_system
 from coopmanip.plant import ActuatorFault, Plant, WindowedSineDisturbance
 from coopmanip.presets import paper_disturbance
-from coopmanip.simulation import SensorModel
+from coopmanip.simulation import SensorModel, choose_engine
 from coopmanip.task import QuinticTask, Task, WaypointTask
 
 __all__ = [
@@ -462,11 +462,8 @@ class Experiment:
 
     @property
     def engine(self) -> str:
-        """``"compiled"`` for planar analytic arms on a straight-line task (what the kernels model),
-        else ``"reference"`` (the numpy modules: arms from URDF, spatial systems, waypoint paths)."""
-        compiled = (is_analytic_planar(self.truth) and is_analytic_planar(self.nominal)
-                    and isinstance(self.task, QuinticTask))
-        return "compiled" if compiled else "reference"
+        """The engine that runs this experiment: :func:`coopmanip.simulation.choose_engine`."""
+        return choose_engine(self.truth, self.controller)
 
 
 def build_experiment(scenario: Scenario, *, cache_dir: Path | None = None) -> Experiment:

@@ -174,7 +174,7 @@ def newton_inverse_kinematics(error, jacobian, q0, pose, *, min_sigma: float = I
             step = np.linalg.solve(jacobian(q), e)
         except np.linalg.LinAlgError:
             raise KinematicsError(
-                f"tip pose {_describe_pose(pose)} not reached: the tip Jacobian is singular at a Newton iterate "
+                f"tip pose {describe_pose(pose)} not reached: the tip Jacobian is singular at a Newton iterate "
                 f"(the seed, or a step from it, is at a singularity); seed it elsewhere (an arm from URDF: its q_home)"
             ) from None
         size = np.abs(step).max()
