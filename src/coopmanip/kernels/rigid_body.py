@@ -114,8 +114,8 @@ def chain_work(n: int) -> ChainWork:
                      c_J=np.zeros((n, 3, 3)), X=np.zeros((3, 3)), zero=np.zeros(n))
 
 
-_kernel = njit(cache=True, nogil=True, error_model="numpy")
-_inline = njit(cache=True, nogil=True, inline="always", error_model="numpy")
+_kernel = njit(cache=True, nogil=True, _nrt=False, error_model="numpy")
+_inline = njit(cache=True, nogil=True, _nrt=False, inline="always", error_model="numpy")
 
 
 @_inline
@@ -134,8 +134,8 @@ def _inertia_times(m, h, J, v0, v1, v2, w0, w1, w2):
             J[2, 0] * w0 + J[2, 1] * w1 + J[2, 2] * w2 + b2)
 
 
-@_kernel
-def forward_kinematics(chain, q, work):
+@_inline
+def _placements(chain, q, work):
     """World placements of every joint frame (``work.R``, ``work.p``) and of the tip frame
     (``work.tip_R``, ``work.tip_p``) at ``q``; also the joints' motion axes ``work.S`` (world, about
     the origin: ``(p_i × a_i, a_i)`` revolute, ``(a_i, 0)`` prismatic, ``a_i`` the axis in world axes).
@@ -144,46 +144,57 @@ def forward_kinematics(chain, q, work):
     about the axis (revolute) or the translation ``a q_i`` (prismatic).
     """
     n = q.shape[0]
-    R, p, S, X = work.R, work.p, work.S, work.X
+    R, p, S = work.R, work.p, work.S
+    # the parent's world placement, carried in registers (the world for joint 0)
+    b00, b01, b02, b10, b11, b12, b20, b21, b22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+    o0, o1, o2 = 0.0, 0.0, 0.0
     for i in range(n):
         a0, a1, a2 = chain.axis[i, 0], chain.axis[i, 1], chain.axis[i, 2]
         P, t = chain.placement_R[i], chain.placement_p[i]
-        # local placement in the parent's frame: rotation X = P · R_J, translation (t0, t1, t2)
+        # the parent's world rotation times the placement: G = B P, and the joint origin o + B t
+        g00 = b00 * P[0, 0] + b01 * P[1, 0] + b02 * P[2, 0]
+        g01 = b00 * P[0, 1] + b01 * P[1, 1] + b02 * P[2, 1]
+        g02 = b00 * P[0, 2] + b01 * P[1, 2] + b02 * P[2, 2]
+        g10 = b10 * P[0, 0] + b11 * P[1, 0] + b12 * P[2, 0]
+        g11 = b10 * P[0, 1] + b11 * P[1, 1] + b12 * P[2, 1]
+        g12 = b10 * P[0, 2] + b11 * P[1, 2] + b12 * P[2, 2]
+        g20 = b20 * P[0, 0] + b21 * P[1, 0] + b22 * P[2, 0]
+        g21 = b20 * P[0, 1] + b21 * P[1, 1] + b22 * P[2, 1]
+        g22 = b20 * P[0, 2] + b21 * P[1, 2] + b22 * P[2, 2]
+        o0 += b00 * t[0] + b01 * t[1] + b02 * t[2]
+        o1 += b10 * t[0] + b11 * t[1] + b12 * t[2]
+        o2 += b20 * t[0] + b21 * t[1] + b22 * t[2]
+        # the axis in world axes (the joint's own motion leaves it unchanged)
+        w0 = g00 * a0 + g01 * a1 + g02 * a2
+        w1 = g10 * a0 + g11 * a1 + g12 * a2
+        w2 = g20 * a0 + g21 * a1 + g22 * a2
         if chain.kind[i] == REVOLUTE:
             c, s = np.cos(q[i]), np.sin(q[i])
             u = 1.0 - c
             r00, r01, r02 = c + u * a0 * a0, u * a0 * a1 - s * a2, u * a0 * a2 + s * a1
             r10, r11, r12 = u * a1 * a0 + s * a2, c + u * a1 * a1, u * a1 * a2 - s * a0
             r20, r21, r22 = u * a2 * a0 - s * a1, u * a2 * a1 + s * a0, c + u * a2 * a2
-            for r in range(3):
-                X[r, 0] = P[r, 0] * r00 + P[r, 1] * r10 + P[r, 2] * r20
-                X[r, 1] = P[r, 0] * r01 + P[r, 1] * r11 + P[r, 2] * r21
-                X[r, 2] = P[r, 0] * r02 + P[r, 1] * r12 + P[r, 2] * r22
-            t0, t1, t2 = t[0], t[1], t[2]
-        else:
-            d0, d1, d2 = a0 * q[i], a1 * q[i], a2 * q[i]
-            for r in range(3):
-                X[r, 0], X[r, 1], X[r, 2] = P[r, 0], P[r, 1], P[r, 2]
-            t0 = t[0] + P[0, 0] * d0 + P[0, 1] * d1 + P[0, 2] * d2
-            t1 = t[1] + P[1, 0] * d0 + P[1, 1] * d1 + P[1, 2] * d2
-            t2 = t[2] + P[2, 0] * d0 + P[2, 1] * d1 + P[2, 2] * d2
-        if i == 0:
-            for r in range(3):
-                R[0, r, 0], R[0, r, 1], R[0, r, 2] = X[r, 0], X[r, 1], X[r, 2]
-            p[0, 0], p[0, 1], p[0, 2] = t0, t1, t2
-        else:
-            for r in range(3):
-                for k in range(3):
-                    R[i, r, k] = R[i - 1, r, 0] * X[0, k] + R[i - 1, r, 1] * X[1, k] + R[i - 1, r, 2] * X[2, k]
-                p[i, r] = p[i - 1, r] + R[i - 1, r, 0] * t0 + R[i - 1, r, 1] * t1 + R[i - 1, r, 2] * t2
-        w0 = R[i, 0, 0] * a0 + R[i, 0, 1] * a1 + R[i, 0, 2] * a2
-        w1 = R[i, 1, 0] * a0 + R[i, 1, 1] * a1 + R[i, 1, 2] * a2
-        w2 = R[i, 2, 0] * a0 + R[i, 2, 1] * a1 + R[i, 2, 2] * a2
-        if chain.kind[i] == REVOLUTE:
-            v0, v1, v2 = _cross(p[i, 0], p[i, 1], p[i, 2], w0, w1, w2)
+            b00 = g00 * r00 + g01 * r10 + g02 * r20
+            b01 = g00 * r01 + g01 * r11 + g02 * r21
+            b02 = g00 * r02 + g01 * r12 + g02 * r22
+            b10 = g10 * r00 + g11 * r10 + g12 * r20
+            b11 = g10 * r01 + g11 * r11 + g12 * r21
+            b12 = g10 * r02 + g11 * r12 + g12 * r22
+            b20 = g20 * r00 + g21 * r10 + g22 * r20
+            b21 = g20 * r01 + g21 * r11 + g22 * r21
+            b22 = g20 * r02 + g21 * r12 + g22 * r22
+            v0, v1, v2 = _cross(o0, o1, o2, w0, w1, w2)
             S[i, 0], S[i, 1], S[i, 2], S[i, 3], S[i, 4], S[i, 5] = v0, v1, v2, w0, w1, w2
         else:
+            b00, b01, b02, b10, b11, b12, b20, b21, b22 = g00, g01, g02, g10, g11, g12, g20, g21, g22
+            o0 += w0 * q[i]
+            o1 += w1 * q[i]
+            o2 += w2 * q[i]
             S[i, 0], S[i, 1], S[i, 2], S[i, 3], S[i, 4], S[i, 5] = w0, w1, w2, 0.0, 0.0, 0.0
+        R[i, 0, 0], R[i, 0, 1], R[i, 0, 2] = b00, b01, b02
+        R[i, 1, 0], R[i, 1, 1], R[i, 1, 2] = b10, b11, b12
+        R[i, 2, 0], R[i, 2, 1], R[i, 2, 2] = b20, b21, b22
+        p[i, 0], p[i, 1], p[i, 2] = o0, o1, o2
     last, T, e = n - 1, chain.tip_R, chain.tip_p
     for r in range(3):
         for k in range(3):
@@ -192,6 +203,13 @@ def forward_kinematics(chain, q, work):
 
 
 @_kernel
+def forward_kinematics(chain, q, work):
+    """World placements of every joint frame (``work.R``, ``work.p``) and of the tip frame
+    (``work.tip_R``, ``work.tip_p``) at ``q``, and the joints' motion axes ``work.S`` (:func:`_placements`)."""
+    _placements(chain, q, work)
+
+
+@_inline
 def _jacobian(work, J):
     """The tip Jacobian from the motion axes: column j = ``(S_v + S_ω × p_tip, S_ω)``."""
     S, x = work.S, work.tip_p
@@ -204,11 +222,11 @@ def _jacobian(work, J):
 @_kernel
 def tip_jacobian(chain, q, work, J):
     """``J`` (6, n): the tip twist's Jacobian, linear part first, world axes at the tip (LOCAL_WORLD_ALIGNED)."""
-    forward_kinematics(chain, q, work)
+    _placements(chain, q, work)
     _jacobian(work, J)
 
 
-@_kernel
+@_inline
 def _world_inertias(chain, work):
     """Each body's inertia in world axes about the origin: ``h = m c``, ``J_o = R Ī Rᵀ + m(|c|² 1 − c cᵀ)``."""
     R, p = work.R, work.p
@@ -230,7 +248,7 @@ def _world_inertias(chain, work):
                 work.J_o[i, r, k] = X[r, 0] * R[i, k, 0] + X[r, 1] * R[i, k, 1] + X[r, 2] * R[i, k, 2] + shift
 
 
-@_kernel
+@_inline
 def _composite(chain, work):
     """Composite inertias ``I^c_i = Σ_{k ≥ i} I_k`` (CRBA's backward pass on a serial chain)."""
     n = chain.mass.shape[0]
@@ -248,7 +266,7 @@ def _composite(chain, work):
                     work.c_J[i, r, k] += work.c_J[i + 1, r, k]
 
 
-@_kernel
+@_inline
 def _mass_matrix(chain, work, M):
     """CRBA after the composite inertias: ``M_ij = S_iᵀ I^c_j S_j`` (i ≤ j), plus the armature."""
     S = work.S
@@ -262,7 +280,7 @@ def _mass_matrix(chain, work, M):
         M[j, j] += chain.armature[j]
 
 
-@_kernel
+@_inline
 def _gravity(work, gravity, g):
     """``g_i = S_iᵀ I^c_i (0 − a_g)``: each joint holds the gravity wrench of the bodies beyond it."""
     S = work.S
@@ -272,7 +290,7 @@ def _gravity(work, gravity, g):
         g[i] = S[i, 0] * f0 + S[i, 1] * f1 + S[i, 2] * f2 + S[i, 3] * n0 + S[i, 4] * n1 + S[i, 5] * n2
 
 
-@_kernel
+@_inline
 def _motion(dq, ddq, work):
     """RNEA's forward pass: ``V_i = V_{i−1} + S_i q̇_i``, ``A_i = A_{i−1} + S_i q̈_i + V_i × S_i q̇_i``."""
     S, V, A = work.S, work.V, work.A
@@ -294,7 +312,7 @@ def _motion(dq, ddq, work):
         A[i, 5] += c2
 
 
-@_kernel
+@_inline
 def _torques(chain, ddq, gravity, work, tau):
     """RNEA's backward pass: ``f_i = I_i (A_i − a_g) + V_i ×* I_i V_i``, ``F_i = f_i + F_{i+1}``,
     ``τ_i = S_iᵀ F_i + armature_i q̈_i`` (``a_g = (gravity, 0)``)."""
@@ -318,7 +336,7 @@ def _torques(chain, ddq, gravity, work, tau):
                   + S[i, 4] * F[i, 4] + S[i, 5] * F[i, 5] + chain.armature[i] * ddq[i])
 
 
-@_kernel
+@_inline
 def _tip_bias(work, out):
     """The tip origin's classical acceleration from the last body's ``V``, ``A`` (q̈ = 0): with
     ``v_x = v + ω × x``, ``a_x = a + α × x`` at the tip ``x``, ``ẍ = a_x + ω × v_x``, angular ``α``."""
@@ -335,7 +353,7 @@ def _tip_bias(work, out):
 @_kernel
 def tip_acceleration_bias(chain, q, dq, work, out):
     """``out`` (6,): ``J̇ q̇``, the tip origin's classical acceleration at ``q̈ = 0``, world axes, linear first."""
-    forward_kinematics(chain, q, work)
+    _placements(chain, q, work)
     _motion(dq, work.zero, work)
     _tip_bias(work, out)
 
@@ -343,7 +361,7 @@ def tip_acceleration_bias(chain, q, dq, work, out):
 @_kernel
 def mass_matrix(chain, q, work, M):
     """``M`` (n, n): the joint-space inertia matrix (CRBA)."""
-    forward_kinematics(chain, q, work)
+    _placements(chain, q, work)
     _world_inertias(chain, work)
     _composite(chain, work)
     _mass_matrix(chain, work, M)
@@ -352,7 +370,7 @@ def mass_matrix(chain, q, work, M):
 @_kernel
 def inverse_dynamics(chain, q, dq, ddq, gravity, work, tau):
     """``tau`` (n,): ``M(q) q̈ + C(q, q̇) q̇ + g(q)`` (RNEA)."""
-    forward_kinematics(chain, q, work)
+    _placements(chain, q, work)
     _world_inertias(chain, work)
     _motion(dq, ddq, work)
     _torques(chain, ddq, gravity, work, tau)
@@ -367,7 +385,7 @@ def bias_torque(chain, q, dq, gravity, work, bias):
 @_kernel
 def gravity_torque(chain, q, gravity, work, g):
     """``g`` (n,): the generalised gravity ``g(q)`` (the RNEA at ``q̇ = q̈ = 0``), from the composite inertias."""
-    forward_kinematics(chain, q, work)
+    _placements(chain, q, work)
     _world_inertias(chain, work)
     _composite(chain, work)
     _gravity(work, gravity, g)
@@ -377,7 +395,7 @@ def gravity_torque(chain, q, gravity, work, g):
 def arm_terms(chain, q, dq, gravity, work, M, bias, g, J, Jdot_qdot):
     """Everything the cooperative model needs of one arm, on one forward kinematics: ``M`` (n, n),
     ``bias = C q̇ + g`` (n,), ``g`` (n,), the tip Jacobian ``J`` (6, n) and ``J̇ q̇`` (6,)."""
-    forward_kinematics(chain, q, work)
+    _placements(chain, q, work)
     _jacobian(work, J)
     _world_inertias(chain, work)
     _composite(chain, work)
@@ -393,11 +411,15 @@ def forward_kinematics_lanes(chain, q, work, R, p, tip_R, tip_p):
     """:func:`forward_kinematics` for each state ``q[b]`` (B, n): ``R`` (B, n, 3, 3), ``p`` (B, n, 3),
     ``tip_R`` (B, 3, 3), ``tip_p`` (B, 3)."""
     for b in range(q.shape[0]):
-        forward_kinematics(chain, q[b], work)
-        R[b] = work.R
-        p[b] = work.p
-        tip_R[b] = work.tip_R
-        tip_p[b] = work.tip_p
+        _placements(chain, q[b], work)
+        for r in range(3):
+            for i in range(q.shape[1]):
+                p[b, i, r] = work.p[i, r]
+                for k in range(3):
+                    R[b, i, r, k] = work.R[i, r, k]
+            tip_p[b, r] = work.tip_p[r]
+            for k in range(3):
+                tip_R[b, r, k] = work.tip_R[r, k]
 
 
 @_kernel
