@@ -35,8 +35,10 @@ Conventions (Pinocchio's, so that the results compare entry by entry):
   :meth:`~coopmanip.model.urdf.UrdfArm.terms`), gravity excluded: ``ẍ_tip = J q̈ + J̇ q̇``.
 * ``gravity`` is the world's acceleration of gravity (3,), an argument of each call.
 
-Every function writes its results into arrays it is given and allocates nothing: the
-scratch of one evaluation is a :class:`ChainWork` (:func:`chain_work`), the model a
+Every function writes its results into arrays it is given and allocates nothing (compiled
+without numba's reference counting; each public kernel has its steps inlined, so that the
+chain's and the work's arrays are not passed through a call per step): the scratch of one
+evaluation is a :class:`ChainWork` (:func:`chain_work`), the model a
 :class:`ChainArrays` (``coopmanip.kernels.chain_pack.pack_chain`` builds it from a
 Pinocchio model). The ``*_lanes`` forms evaluate a batch of states ``(B, n)``, one after
 the other, in one compiled call. A work value must not be used from two threads at once.
