@@ -142,11 +142,16 @@ ROBOTS = ("ur5e", "ur10", "panda", "mixed", "uarm2")
 _CACHE: dict = {}
 
 
+def cached_robot(name: str):
+    """``(model, tip frame id, packed chain)`` of a robot, built once per session."""
+    if name not in _CACHE:
+        _CACHE[name] = _robot(name)
+    return _CACHE[name]
+
+
 @pytest.fixture(params=ROBOTS)
 def robot(request):
-    if request.param not in _CACHE:
-        _CACHE[request.param] = _robot(request.param)
-    return _CACHE[request.param]
+    return cached_robot(request.param)
 
 
 def random_states(model, seed: int = 0, count: int = STATES):
@@ -363,7 +368,7 @@ _rates = st.floats(-20.0, 20.0, allow_nan=False)
 @given(q=st.lists(_angles, min_size=6, max_size=6), dq=st.lists(_rates, min_size=6, max_size=6),
        ddq=st.lists(_rates, min_size=6, max_size=6), g=st.lists(st.floats(-20, 20), min_size=3, max_size=3))
 def test_theory_holds_at_any_ur5e_state(q, dq, ddq, g):
-    chain = _CACHE.setdefault("ur5e", _robot("ur5e"))[2]
+    chain = cached_robot("ur5e")[2]
     _check_theory(chain, np.array(q), np.array(dq), np.array(ddq), np.array(g))
 
 
@@ -371,7 +376,7 @@ def test_theory_holds_at_any_ur5e_state(q, dq, ddq, g):
 @given(q=st.tuples(_angles, st.floats(-0.3, 0.4), _angles), dq=st.lists(_rates, min_size=3, max_size=3),
        ddq=st.lists(_rates, min_size=3, max_size=3), g=st.lists(st.floats(-20, 20), min_size=3, max_size=3))
 def test_theory_holds_at_any_state_of_the_mixed_chain(q, dq, ddq, g):
-    chain = _CACHE.setdefault("mixed", _robot("mixed"))[2]
+    chain = cached_robot("mixed")[2]
     _check_theory(chain, np.array(q), np.array(dq), np.array(ddq), np.array(g))
 
 
