@@ -97,6 +97,23 @@ def pack_chain(model, tip_frame: int | str) -> ChainArrays:
 
 def pack_arm(arm) -> ChainArrays:
     """The chain of a :class:`~coopmanip.model.urdf.UrdfArm`: its Pinocchio model (chain only, base folded
-    in) and its tip frame, as the arm evaluates them."""
+    in) and its tip frame, as the arm evaluates them.
+
+    The compiled terms of one UR5e arm, beside Pinocchio's (:meth:`~coopmanip.model.urdf.UrdfArm.terms`):
+
+    >>> import numpy as np
+    >>> from coopmanip.kernels.rigid_body import arm_terms, chain_work
+    >>> from coopmanip.model.ur5e import UR5E_HOME, ur5e_arm
+    >>> arm = ur5e_arm(base=(1.1, 0.0, 0.0, 0.0, 0.0, np.pi))
+    >>> chain, work = pack_arm(arm), chain_work(arm.n)
+    >>> q, dq, gravity = np.array(UR5E_HOME), np.full(6, 0.5), np.array([0.0, 0.0, -9.81])
+    >>> M, bias, g, J, Jdot_qdot = np.zeros((6, 6)), np.zeros(6), np.zeros(6), np.zeros((6, 6)), np.zeros(6)
+    >>> arm_terms(chain, q, dq, gravity, work, M, bias, g, J, Jdot_qdot)
+    >>> ref = arm.terms(q, dq, (0.0, 0.0, -9.81))
+    >>> bool(np.allclose(M, ref.M, rtol=0, atol=1e-12) and np.allclose(bias, ref.C @ dq + ref.g, rtol=0, atol=1e-12))
+    True
+    >>> bool(np.allclose(J, ref.J, rtol=0, atol=1e-12) and np.allclose(Jdot_qdot, ref.Jdot_qdot, rtol=0, atol=1e-12))
+    True
+    """
     workspace = arm._ws  # the arm's Pinocchio model and tip frame id (coopmanip.model.urdf._Workspace)
     return pack_chain(workspace.model, workspace.frame)
