@@ -190,6 +190,18 @@ def _cmd_report(args) -> int:
     return EXIT_OK
 
 
+def _cmd_view(args) -> int:
+    from coopmanip.io.results import load_run
+    from coopmanip.io.view import write_view
+
+    written = write_view(load_run(Path(args.dir)), None if args.out is None else Path(args.out))
+    for note in written.notes:
+        _warn(note)
+    print(f"wrote {written.path} ({written.frames} frames at {written.fps:.3g} per simulated second, "
+          f"{written.size_bytes / 1e6:.2f} MB; open it in a browser)")
+    return EXIT_OK
+
+
 def _cmd_compare(args) -> int:
     from coopmanip.experiments.compare import compare_scenarios
     from coopmanip.experiments.scenario import load_scenario
@@ -324,6 +336,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("dir", metavar="DIR")
     p.add_argument("--t-r", type=_positive_number, default=None, metavar="SECONDS",
                    help="another index horizon t_r")
+
+    p = add("view", "write a saved run as one HTML page with a 3-D scene (open it in a browser)", _cmd_view,
+            "Read DIR (written by `coopmanip run`) and write one self-contained HTML page (three.js inlined: it "
+            "fetches nothing): the arms (their URDF visual meshes where Pinocchio finds them, cylinders through the "
+            "joints otherwise), the object, the desired and the actual path, and each end-effector force split into "
+            "its motion and squeeze parts as arrows, with a time slider and play/pause. Frames: 30 per simulated "
+            "second, at most 600.")
+    p.add_argument("dir", metavar="DIR")
+    p.add_argument("--out", default=None, metavar="FILE.html", help="the page to write (default: DIR/view.html)")
 
     p = add("compare", "run several scenarios and print one table of their indexes", _cmd_compare)
     p.add_argument("scenarios", nargs="+", metavar="SCENARIO")

@@ -222,7 +222,7 @@ def _visuals(chain, urdf: str, arm_index: int, notes: list[str]) -> tuple[Any, A
     shapes = []
     for obj in gm.geometryObjects:
         geo = obj.geometry
-        colour = [float(c) for c in np.asarray(obj.meshColor, dtype=float)[:4]]
+        colour = [round(float(c), 4) for c in np.asarray(obj.meshColor, dtype=float)[:4]]  # float32 in Pinocchio
         kind = type(geo).__name__
         if hasattr(geo, "tri_indices") and hasattr(geo, "vertices"):
             vertices = np.asarray(geo.vertices(), dtype=float).reshape(-1, 3)

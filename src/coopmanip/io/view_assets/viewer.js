@@ -271,11 +271,13 @@ function legend() {
 legend();
 
 // --- the hook ----------------------------------------------------------------------------------
+Object.defineProperties(hook, {  // live values (Object.assign would copy a getter's value once)
+  frame: { get: () => frame, enumerable: true },
+  playing: { get: () => playing, enumerable: true },
+});
 Object.assign(hook, {
   frames: F,
   times: D.t,
-  get frame() { return frame; },
-  get playing() { return playing; },
   setFrame,
   play,
   pause,
