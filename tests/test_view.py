@@ -177,7 +177,7 @@ def write_cube_stl(path: Path, edge: float = 1.0) -> None:
             fh.write(struct.pack("<12fH", 0, 0, 0, *v[a], *v[b], *v[c], 0))
 
 
-def with_visuals(run: Path, mesh: Path, missing: Path) -> None:
+def with_visuals(run: Path, mesh: Path | str, missing: Path | str) -> None:
     """Give arm 1's forearm an STL visual (at the elbow joint's origin) and arm 2's one a mesh that does not exist."""
     model = json.loads((run / "model.json").read_text())
     for arm, path in zip(model["plant"]["arms"], (mesh, missing)):
@@ -203,6 +203,23 @@ def test_urdf_meshes_are_placed_by_their_joint(spatial_run, tmp_path):
     assert arm2["visuals"] == [] and "visual_poses" not in arm2
     assert any("arm 2" in note and "absent.stl" in note and "cylinders" in note for note in scene["notes"])
     _tips_on_grasps(scene)
+
+
+@pytest.mark.parametrize("name", ["cube.stl", "package://parts/cube.stl", "package://elsewhere/cube.stl"])
+def test_relative_and_package_mesh_names_are_found(spatial_run, tmp_path, monkeypatch, name):
+    """Relative and package:// names: under the run's folder, then a ROS_PACKAGE_PATH folder (view.mesh_dirs)."""
+    run_dir = copy_run(spatial_run, tmp_path)
+    (run_dir / "parts").mkdir()
+    write_cube_stl(run_dir / "cube.stl")
+    write_cube_stl(run_dir / "parts" / "cube.stl")
+    (tmp_path / "ros" / "elsewhere").mkdir(parents=True)
+    write_cube_stl(tmp_path / "ros" / "elsewhere" / "cube.stl")
+    monkeypatch.setenv("ROS_PACKAGE_PATH", str(tmp_path / "ros"))
+    monkeypatch.chdir(tmp_path)  # not the run's folder: the names are not found relative to the current one
+    with_visuals(run_dir, name, "package://nowhere/cube.stl")
+    scene = view_scene(load_run(run_dir))
+    assert [v["kind"] for v in scene["arms"][0]["visuals"]] == ["mesh"]
+    assert scene["arms"][1]["visuals"] == [] and "nowhere" in " ".join(scene["notes"])
 
 
 # ---------------------------------------------------------------- the page in a headless browser

@@ -12,7 +12,8 @@ Everything is computed here, in Python, once per drawn frame; the page only plac
   (:class:`coopmanip.io.animation.ArmChain`). Each arm is drawn as cylinders through its joint origins
   (base → joint 1 → … → tip) with a sphere at each joint (passive joints white), and, for an arm from
   URDF whose ``<visual>`` geometry Pinocchio can load (meshes in any format it reads, boxes, cylinders,
-  spheres), by that geometry instead, placed by Pinocchio's geometry placements;
+  spheres; mesh names resolved by :func:`mesh_dirs`), by that geometry instead, placed by Pinocchio's
+  geometry placements;
 * **the object**: the planar bar through the grasp points (its extent in the object frame), or the
   spatial uniform box with the object's mass and inertia
   (:func:`coopmanip.io.animation.equivalent_box`), at ``x_o``;
@@ -42,7 +43,7 @@ from coopmanip.files import Busy, claimed, write_bytes_atomic
 from coopmanip.io.results import MODEL_FILE, ResultsError, SavedRun
 
 __all__ = ["VIEW_FILE", "THREE_VERSION", "DEFAULT_FPS", "DEFAULT_MAX_FRAMES", "ViewWritten", "grasp_force_parts",
-           "view_scene", "view_html", "write_view"]
+           "mesh_dirs", "view_scene", "view_html", "write_view"]
 
 #: The page ``coopmanip view RUN`` writes by default, inside RUN.
 VIEW_FILE = "view.html"
@@ -205,14 +206,21 @@ def _planar_arms(M: Mapping, q: np.ndarray) -> list[dict]:
     return out
 
 
-def _visuals(chain, urdf: str, arm_index: int, notes: list[str]) -> tuple[Any, Any, list[dict]]:
+def mesh_dirs(run_dir: Path) -> list[str]:
+    """Where a URDF's relative and ``package://NAME/…`` mesh names are looked up: the run's folder, then each
+    ``ROS_PACKAGE_PATH`` folder (absolute names and ``file://`` are used as they are)."""
+    ros = [d for d in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if d]
+    return [str(Path(run_dir).absolute()), *ros]
+
+
+def _visuals(chain, urdf: str, arm_index: int, notes: list[str], dirs: list[str]) -> tuple[Any, Any, list[dict]]:
     """Pinocchio's visual geometry of an arm from URDF: (geometry model, its data, the page's shapes), or
     (None, None, []) when the URDF has none or a mesh cannot be loaded (a note says which)."""
     import pinocchio as pin
 
     try:
         with _quiet_stderr():
-            gm = pin.buildGeomFromUrdfString(chain.model, urdf, pin.GeometryType.VISUAL)
+            gm = pin.buildGeomFromUrdfString(chain.model, urdf, pin.GeometryType.VISUAL, package_dirs=dirs)
     except (ValueError, RuntimeError) as err:
         lines = [line for line in str(err).splitlines() if line.strip()]
         reason = next((line.removeprefix("message: ") for line in lines if line.startswith("message:")),
@@ -262,7 +270,7 @@ def _quiet_stderr():
         os.close(saved)
 
 
-def _spatial_arms(M: Mapping, q: np.ndarray, notes: list[str]) -> list[dict]:
+def _spatial_arms(M: Mapping, q: np.ndarray, notes: list[str], dirs: list[str]) -> list[dict]:
     import pinocchio as pin
 
     from coopmanip.io.animation import ArmChain
@@ -278,7 +286,7 @@ def _spatial_arms(M: Mapping, q: np.ndarray, notes: list[str]) -> list[dict]:
                              f"({first[:120]})") from None
         if min(chain.joint_ids, default=0) <= 0 or max(chain.joint_ids) >= chain.model.njoints:
             raise _bad_model(f"plant.arms[{i}].joints", "joint names of the arm's URDF", arm["joints"])
-        gm, gd, shapes = _visuals(chain, arm["urdf"], i, notes)
+        gm, gd, shapes = _visuals(chain, arm["urdf"], i, notes, dirs)
         n = chain.n
         pts, poses = [], []
         for qk in q[:, start: start + n]:
@@ -366,7 +374,7 @@ def view_scene(run: SavedRun, *, fps: float = DEFAULT_FPS, max_frames: int = DEF
     M = _plant_model(run.model, n, n_q, m)
     idx, fps_used = frame_indices(t, fps=fps, duration_s=None, max_frames=max_frames)
     notes: list[str] = []
-    arms = _planar_arms(M, q[idx]) if planar else _spatial_arms(M, q[idx], notes)
+    arms = _planar_arms(M, q[idx]) if planar else _spatial_arms(M, q[idx], notes, mesh_dirs(run.path))
     edges, centre, R = (_planar_object if planar else _spatial_object)(M, x_o[idx])
     grasps = _grasp_world(M, x_o[idx], planar)
     f_S, f_M = grasp_force_parts(h[idx], h_oS[idx])
@@ -395,7 +403,7 @@ def view_scene(run: SavedRun, *, fps: float = DEFAULT_FPS, max_frames: int = DEF
         "t": _rounded(t[idx]),
         "fps": fps_used,
         "arms": [arm_json(i, arm) for i, arm in enumerate(arms)],
-        "link_radius": round(min(max(0.06 * link, 0.004), 0.05), _DECIMALS),
+        "link_radius": round(min(max(0.08 * link, 0.004), 0.05), _DECIMALS),
         "object": {"edges": _rounded(edges), "centre": _rounded(centre),
                    "quaternion": _rounded(_quaternions(R))},
         "grasps": _rounded(grasps.reshape(len(idx), -1)),

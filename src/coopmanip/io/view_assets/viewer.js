@@ -178,7 +178,7 @@ function setFrame(k) {
     const at = (row) => vec(p, 3 * row);
     a.links.forEach((m, s) => placeSegment(m, at(s), at(s + 1), linkRadius));
     a.joints.forEach(({ row, mesh }) => mesh.position.copy(at(row)));
-    a.base.position.copy(at(0));
+    a.base.position.copy(at(0)).add(new THREE.Vector3(0, 0, -1.5 * linkRadius)); // a plate under the base
     if (a.arm.visual_poses) {
       const q = a.arm.visual_poses[frame];
       a.visuals.forEach((m, g) => {
