@@ -442,6 +442,9 @@ def test_an_output_that_cannot_be_written_is_refused(planar_run, tmp_path, capsy
     run = copy_run(planar_run, tmp_path)
     _refused(capsys, ["view", str(run), "--out", str(run / "summary.json" / "view.html")], "is a file, not a folder")
     _refused(capsys, ["view", str(run), "--out", str(tmp_path)], "is a folder")
+    _refused(capsys, ["view", str(run), "--out", str(run / "summary.json")], "must name an .html file")
+    (tmp_path / "x.html").mkdir()
+    _refused(capsys, ["view", str(run), "--out", str(tmp_path / "x.html")], "is a folder")
     _refused(capsys, ["view", str(run), "--out", "/proc/coopmanip-view/view.html"], "cannot be written")
     if os.geteuid() != 0:  # root writes into a read-only folder regardless
         locked = tmp_path / "locked"

@@ -192,18 +192,22 @@ _COLOURS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#
             "#17becf"]  # matplotlib's C0 … C9, as in the figures and the GIF
 
 
-def _planar_arms(M: Mapping, q: np.ndarray) -> list[dict]:
-    from coopmanip.io.animation import link_points
+def _planar_arms(M: Mapping, x_o: np.ndarray, q: np.ndarray) -> tuple[list[dict], np.ndarray]:
+    """Per arm its points (F, n + 1, 3) by :func:`coopmanip.io.animation.frame_geometry` (joint 1 … joint n,
+    tip; z = 0), and the grasp points (F, m, 3)."""
+    from coopmanip.io.animation import frame_geometry
 
-    out, start = [], 0
-    for arm in M["arms"]:
+    frames = [frame_geometry(M, x, qk) for x, qk in zip(x_o, q)]
+
+    def flat(a: np.ndarray) -> np.ndarray:  # planar points in the z = 0 plane
+        return np.concatenate([a, np.zeros(a.shape[:-1] + (1,))], axis=-1)
+
+    out = []
+    for i, arm in enumerate(M["arms"]):
         n = len(arm["lengths"])
-        pts = np.array([link_points(arm, qk[start: start + n]) for qk in q])  # (F, n + 1, 2)
-        pts = np.concatenate([pts, np.zeros(pts.shape[:2] + (1,))], axis=2)
-        out.append({"points": pts, "joints": list(range(n)), "passive": list(arm.get("passive") or [False] * n),
-                    "visuals": [], "visual_poses": None})
-        start += n
-    return out
+        out.append({"points": flat(np.array([f.arms[i] for f in frames])), "joints": list(range(n)),
+                    "passive": list(arm.get("passive") or [False] * n), "visuals": [], "visual_poses": None})
+    return out, flat(np.array([f.grasps for f in frames]))
 
 
 def mesh_dirs(run_dir: Path) -> list[str]:
@@ -270,12 +274,15 @@ def _quiet_stderr():
         os.close(saved)
 
 
-def _spatial_arms(M: Mapping, q: np.ndarray, notes: list[str], dirs: list[str]) -> list[dict]:
+def _spatial_arms(M: Mapping, x_o: np.ndarray, q: np.ndarray, notes: list[str],
+                  dirs: list[str]) -> tuple[list[dict], np.ndarray]:
+    """Per arm its points (F, n + 2, 3) by :func:`coopmanip.io.animation.spatial_frame_geometry` (base, joint
+    origins, tip) and its visual geometry placed in each frame, and the grasp points (F, m, 3)."""
     import pinocchio as pin
 
-    from coopmanip.io.animation import ArmChain
+    from coopmanip.io.animation import ArmChain, spatial_frame_geometry
 
-    out, start = [], 0
+    chains, visuals = [], []
     for i, arm in enumerate(M["arms"]):
         try:
             with _quiet_stderr():
@@ -286,27 +293,32 @@ def _spatial_arms(M: Mapping, q: np.ndarray, notes: list[str], dirs: list[str]) 
                              f"({first[:120]})") from None
         if min(chain.joint_ids, default=0) <= 0 or max(chain.joint_ids) >= chain.model.njoints:
             raise _bad_model(f"plant.arms[{i}].joints", "joint names of the arm's URDF", arm["joints"])
-        gm, gd, shapes = _visuals(chain, arm["urdf"], i, notes, dirs)
-        n = chain.n
-        pts, poses = [], []
-        for qk in q[:, start: start + n]:
-            pts.append(chain.points(qk))
-            if gm is not None:
-                pin.updateGeometryPlacements(chain.model, chain.data, gm, gd)
-                R = np.array([chain.R_base @ gd.oMg[g].rotation for g in range(len(shapes))])
-                p = np.array([chain.p_base + chain.R_base @ gd.oMg[g].translation for g in range(len(shapes))])
-                poses.append(np.hstack([p, _quaternions(R)]))
-        out.append({"points": np.array(pts), "joints": list(range(1, n + 1)),
-                    "passive": list(arm.get("passive") or [False] * n), "visuals": shapes,
-                    "visual_poses": np.array(poses) if gm is not None else None})
-        start += n
+        chains.append(chain)
+        visuals.append(_visuals(chain, arm["urdf"], i, notes, dirs))
+    points, poses, grasps = [], [[] for _ in chains], []
+    for x, qk in zip(x_o, q):
+        geo = spatial_frame_geometry(M, chains, x, qk)  # leaves each chain's data at this frame's kinematics
+        points.append(geo.arms)
+        grasps.append(geo.grasps)
+        for i, (chain, (gm, gd, shapes)) in enumerate(zip(chains, visuals)):
+            if gm is None:
+                continue
+            pin.updateGeometryPlacements(chain.model, chain.data, gm, gd)
+            R = np.array([chain.R_base @ gd.oMg[g].rotation for g in range(len(shapes))])
+            p = np.array([chain.p_base + chain.R_base @ gd.oMg[g].translation for g in range(len(shapes))])
+            poses[i].append(np.hstack([p, _quaternions(R)]))
+    out = []
+    for i, (arm, chain, (gm, _, shapes)) in enumerate(zip(M["arms"], chains, visuals)):
+        out.append({"points": np.array([f[i] for f in points]), "joints": list(range(1, chain.n + 1)),
+                    "passive": list(arm.get("passive") or [False] * chain.n), "visuals": shapes,
+                    "visual_poses": np.array(poses[i]) if gm is not None else None})
     triangles = sum(s.get("triangles", 0) for a in out for s in a["visuals"])
     if triangles > MAX_MESH_TRIANGLES:
         notes.append(f"the arms' visual meshes have {triangles} triangles, more than {MAX_MESH_TRIANGLES}: drawn as "
                      "cylinders to keep the page small")
         for a in out:
             a["visuals"], a["visual_poses"] = [], None
-    return out
+    return out, np.array(grasps)
 
 
 def _planar_object(M: Mapping, x_o: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -334,21 +346,6 @@ def _spatial_object(M: Mapping, x_o: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return edges, x_o[:, :3].copy(), R
 
 
-def _grasp_world(M: Mapping, x_o: np.ndarray, planar: bool) -> np.ndarray:
-    """Grasp points in the world per frame, (F, m, 3): ``p_o + R(φ_o) r_i``."""
-    r = np.asarray(M["object"]["grasps"], dtype=float)
-    if planar:
-        R = _rot_z(x_o[:, 2])
-        local = np.column_stack([r[:, :2], np.zeros(len(r))])
-        p = np.column_stack([x_o[:, :2], np.zeros(len(x_o))])
-    else:
-        from coopmanip.model.objects import rotation_rpy
-
-        R = np.array([rotation_rpy(x[3:6]) for x in x_o])
-        local, p = r[:, :3], x_o[:, :3]
-    return p[:, None, :] + np.einsum("fij,mj->fmi", R, local)
-
-
 def _path(x: np.ndarray, planar: bool, most: int = 2000) -> list:
     step = max(1, math.ceil(len(x) / most))
     pts = x[::step]
@@ -374,9 +371,11 @@ def view_scene(run: SavedRun, *, fps: float = DEFAULT_FPS, max_frames: int = DEF
     M = _plant_model(run.model, n, n_q, m)
     idx, fps_used = frame_indices(t, fps=fps, duration_s=None, max_frames=max_frames)
     notes: list[str] = []
-    arms = _planar_arms(M, q[idx]) if planar else _spatial_arms(M, q[idx], notes, mesh_dirs(run.path))
+    if planar:
+        arms, grasps = _planar_arms(M, x_o[idx], q[idx])
+    else:
+        arms, grasps = _spatial_arms(M, x_o[idx], q[idx], notes, mesh_dirs(run.path))
     edges, centre, R = (_planar_object if planar else _spatial_object)(M, x_o[idx])
-    grasps = _grasp_world(M, x_o[idx], planar)
     f_S, f_M = grasp_force_parts(h[idx], h_oS[idx])
     if planar:
         f_S, f_M = (np.concatenate([f, np.zeros(f.shape[:2] + (1,))], axis=2) for f in (f_S, f_M))
@@ -457,6 +456,8 @@ def _check_out(path: Path) -> Path:
     path = Path(os.path.abspath(Path(path).expanduser()))
     if path.is_dir():
         raise ResultsError(f"{path}: is a folder; --out names the HTML file to write")
+    if path.suffix.lower() not in (".html", ".htm"):  # never a run's own summary.json, say
+        raise ResultsError(f"{path}: --out must name an .html file")
     for parent in path.parents:
         if parent.exists():
             if not parent.is_dir():
