@@ -79,14 +79,20 @@ def test_force_parts_are_forces_py_split_planar(uarm_under, h, dx):
     np.testing.assert_allclose(f_M[0], h_oM.reshape(2, 3)[:, :2], atol=1e-10)  # round-off of |h| ≤ 50 N sums
 
 
-@settings(max_examples=15, deadline=None)
-@given(h=_h_strategy(2, 6), seed=st.integers(0, 2**16))
-def test_force_parts_are_forces_py_split_spatial(h, seed):
+@pytest.fixture(scope="module")
+def ur5e_pair():
     pytest.importorskip("pinocchio")
     from coopmanip.model.ur5e import ur5e_box_system
+
+    return ur5e_box_system(2)
+
+
+@settings(max_examples=15, deadline=None)
+@given(h=_h_strategy(2, 6), seed=st.integers(0, 2**16))
+def test_force_parts_are_forces_py_split_spatial(ur5e_pair, h, seed):
     from coopmanip.presets import box_task
 
-    system = _spatial_system(ur5e_box_system)
+    system = ur5e_pair
     rng = np.random.default_rng(seed)
     x = np.asarray(box_task().reference(0.0)[0]) + rng.uniform(-1, 1, 6) * [0.02, 0.02, 0.02, 0.1, 0.1, 0.1]
     q, dq = joint_state(system, x, np.zeros(6))
@@ -95,15 +101,6 @@ def test_force_parts_are_forces_py_split_spatial(h, seed):
     f_S, f_M = grasp_force_parts(h[None], h_oS[None])
     np.testing.assert_allclose(f_M[0], h_oM.reshape(2, 6)[:, :3], atol=1e-10)
     np.testing.assert_allclose(f_S[0] + f_M[0], h[:, :3], atol=1e-12)
-
-
-_SPATIAL = {}
-
-
-def _spatial_system(factory):
-    if "two" not in _SPATIAL:
-        _SPATIAL["two"] = factory(2)
-    return _SPATIAL["two"]
 
 
 # ---------------------------------------------------------------- the scene against theory
@@ -241,7 +238,7 @@ def browser():
     exe = _chromium()
     if sync_playwright is None or exe is None:
         why = "no headless browser (chromium and playwright: run .ci/install-browser)"
-        if os.environ.get("CI"):
+        if os.environ.get("CI", "").lower() not in ("", "0", "false"):
             pytest.fail(f"{why}; CI must run the browser tests")
         pytest.skip(why)
     with sync_playwright() as p:
