@@ -424,7 +424,7 @@ def test_a_tampered_urdf_arm_is_refused_with_one_line(spatial_run, tmp_path, cap
             "joints": lambda a: a["joints"].__setitem__(0, "no_such_joint"),
             "tip_frame": lambda a: a.__setitem__("tip_frame", "no_such_frame")}[how]
     _tamper_model(run / "model.json", lambda m: edit(m["plant"]["arms"][1]))
-    _refused(capsys, ["view", str(run)], f"plant.arms[1].{'joints' if how == 'joints' else 'urdf'}")
+    _refused(capsys, ["view", str(run)], f"plant.arms[1].{how}")
     assert not (run / VIEW_FILE).exists()
 
 

@@ -98,10 +98,13 @@ def grasp_force_parts(h, h_oS) -> tuple[np.ndarray, np.ndarray]:
 # --------------------------------------------------------------------------- model checks
 
 
-def _bad_model(field: str, want: str, got: Any = None) -> ResultsError:
+class _ModelError(ValueError):
+    """A field of model.json that does not fit the trajectory; :func:`view_scene` names the file."""
+
+
+def _bad_model(field: str, want: str, got: Any = None) -> _ModelError:
     shown = "" if got is None else f", got {json.dumps(got, default=str)[:60]}"
-    return ResultsError(f"{MODEL_FILE}: {field} must be {want}{shown}; the file was edited or damaged, run the "
-                        "scenario again")
+    return _ModelError(f"{field} must be {want}{shown}; the file was edited or damaged, run the scenario again")
 
 
 def _numbers(value, shape: tuple[int, ...] | None, field: str, want: str) -> np.ndarray:
@@ -289,8 +292,9 @@ def _spatial_arms(M: Mapping, x_o: np.ndarray, q: np.ndarray, notes: list[str],
                 chain = ArmChain(arm)
         except (ValueError, RuntimeError) as err:
             first = (str(err).strip().splitlines() or ["cannot read it"])[-1]
-            raise _bad_model(f"plant.arms[{i}].urdf", f"a URDF Pinocchio reads with tip frame and joints as named "
-                             f"({first[:120]})") from None
+            if "tip frame" in first:  # ArmChain's own refusal
+                raise _bad_model(f"plant.arms[{i}].tip_frame", "a frame of the arm's URDF", arm["tip_frame"]) from None
+            raise _bad_model(f"plant.arms[{i}].urdf", f"a URDF Pinocchio reads ({first[:120]})") from None
         if min(chain.joint_ids, default=0) <= 0 or max(chain.joint_ids) >= chain.model.njoints:
             raise _bad_model(f"plant.arms[{i}].joints", "joint names of the arm's URDF", arm["joints"])
         chains.append(chain)
@@ -368,13 +372,16 @@ def view_scene(run: SavedRun, *, fps: float = DEFAULT_FPS, max_frames: int = DEF
     t, x_o, q, h, h_oS = (np.asarray(a[k], dtype=float) for k in ("t", "x_o", "q", "h", "h_oS"))
     n, n_q, m = x_o.shape[1], q.shape[1], h.shape[1]
     planar = n == 3
-    M = _plant_model(run.model, n, n_q, m)
     idx, fps_used = frame_indices(t, fps=fps, duration_s=None, max_frames=max_frames)
     notes: list[str] = []
-    if planar:
-        arms, grasps = _planar_arms(M, x_o[idx], q[idx])
-    else:
-        arms, grasps = _spatial_arms(M, x_o[idx], q[idx], notes, mesh_dirs(run.path))
+    try:
+        M = _plant_model(run.model, n, n_q, m)
+        if planar:
+            arms, grasps = _planar_arms(M, x_o[idx], q[idx])
+        else:
+            arms, grasps = _spatial_arms(M, x_o[idx], q[idx], notes, mesh_dirs(run.path))
+    except _ModelError as err:
+        raise ResultsError(f"{Path(run.path) / MODEL_FILE}: {err}") from None
     edges, centre, R = (_planar_object if planar else _spatial_object)(M, x_o[idx])
     f_S, f_M = grasp_force_parts(h[idx], h_oS[idx])
     if planar:
