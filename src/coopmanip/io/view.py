@@ -427,8 +427,8 @@ def view_scene(run: SavedRun, *, fps: float = DEFAULT_FPS, max_frames: int = DEF
 
 def _asset(name: str, *, inline: bool = True) -> str:
     text = (_ASSETS / name).read_text(encoding="utf-8")
-    if inline and "</script" in text.lower() or "<!--" in text:  # would end the inline block early, or hide its end
-        raise RuntimeError(f"view asset {name} contains </script and cannot be inlined")
+    if inline and ("</script" in text.lower() or "<!--" in text):  # would end the inline block early, or hide its end
+        raise RuntimeError(f"view asset {name} contains </script or <!-- and cannot be inlined")
     return text
 
 
@@ -460,7 +460,15 @@ def view_html(scene: Mapping) -> str:
 
 
 def _check_out(path: Path) -> Path:
+    """Refuse an output that is a folder, not an .html name or under a file (creates nothing)."""
     path = Path(os.path.abspath(Path(path).expanduser()))
+    try:
+        return _checked_out(path)
+    except OSError as err:  # a folder on the way that cannot be searched, a name too long …
+        raise ResultsError(f"{path}: cannot be written ({err.strerror or err}); choose another --out") from None
+
+
+def _checked_out(path: Path) -> Path:
     if path.is_dir():
         raise ResultsError(f"{path}: is a folder; --out names the HTML file to write")
     if path.suffix.lower() not in (".html", ".htm"):  # never a run's own summary.json, say
