@@ -225,8 +225,8 @@ REFUSALS = [
     (chain_urdf(), "tip", ("j1", "j3", "j2"),
      r"must name every joint of the chain .* root first: \['j1', 'j2', 'j3'\]"),
     (chain_urdf(), "tip", ("j1", "j2"), r"must name every joint of the chain"),
-    (chain_urdf("prismatic"), "tip", CHAIN, r"joints: 'j2' on the chain to 'tip' is JointModelPY, not revolute"),
-    (chain_urdf("continuous"), "tip", CHAIN, r"joints: 'j2' on the chain to 'tip' is continuous, not revolute"),
+    (chain_urdf("prismatic"), "tip", CHAIN, r"joints: 'j2' on the chain to 'tip' is prismatic \(JointModelPY\), not "
+                                            r"revolute"),
 ]
 
 

@@ -18,14 +18,41 @@ works in world coordinates directly and gravity is the world's.
 The plant's parameter error is applied to the URDF text itself
 (:func:`scale_inertials`), so the URDF the plant used can be written out
 (``UrdfArm.urdf``, SPEC §5 ``model.json``). Pinocchio is imported only here, and only
-when an arm is built: planar work does not need it (``pip install coopmanip[spatial]``).
+when an arm is built.
+
+Reading a URDF (:func:`read_urdf` for a file, :func:`parse_urdf` for its text) is Pinocchio's
+(urdfdom): the file is taken as it comes (transmissions, gazebo tags and other unknown tags,
+meshes that do not exist, continuous and fixed joints), and refused, with one line naming the
+element, where it cannot give a sound model:
+
+* a file that is not a regular file, is over :data:`MAX_URDF_BYTES` (checked before it is
+  read), is not UTF-8 text, or has more than :data:`MAX_URDF_LINKS` links; text that is not
+  well-formed XML, or has a document type declaration (``<!DOCTYPE``/``<!ENTITY``: URDF
+  parsers do not expand entities, so their values would be dropped);
+* anything urdfdom reports as an error, even where it goes on (it drops an ``<inertial>`` it
+  cannot read, e.g. ``<mass value="8.058 ">``, and leaves the link massless);
+* links that are not one tree (a closed loop, a cycle, a link off the root's tree);
+* on the arm's chain: a mimic joint, a joint that is neither revolute nor continuous, a link
+  with a negative mass, a zero mass with a non-zero inertia, or an inertia tensor that is not
+  positive definite or breaks the triangle inequality (a zero tensor, a point mass or a
+  massless frame, is accepted), position limits with lower above upper.
+
+A continuous joint (Pinocchio's unbounded revolute, coordinates (cos, sin)) becomes a revolute
+joint without position limits: one angle, as in scenarios, ``model.json`` and trajectories.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import errno
+import os
 import re
+import stat
+import tempfile
+import threading
 import xml.etree.ElementTree as ET
+import xml.parsers.expat
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -46,7 +73,8 @@ from coopmanip.model.interface import (
 )
 from coopmanip.model.objects import rotation_rpy, transform
 
-__all__ = ["UrdfArm", "UrdfError", "ArmKinematicsError", "TipSolver", "scale_inertials", "arm_record", "read_urdf"]
+__all__ = ["UrdfArm", "UrdfError", "ArmKinematicsError", "TipSolver", "scale_inertials", "arm_record", "read_urdf",
+           "parse_urdf", "chain_joints", "MAX_URDF_BYTES", "MAX_URDF_LINKS"]
 
 
 class UrdfError(ValueError):
@@ -69,13 +97,259 @@ def _pinocchio():
     return pinocchio
 
 
+#: The largest URDF file or text accepted (bytes; 2 MiB). Robots' URDFs are far smaller (the largest of
+#: example-robot-data, TIAGo dual, is 0.2 MB); the size is checked before a file is read.
+MAX_URDF_BYTES = 2 * 1024 * 1024
+#: The most ``<link>`` elements accepted: Pinocchio's URDF parser takes time quadratic in the links
+#: (10 000 links: about 36 s on these machines); robots have a few hundred at most.
+MAX_URDF_LINKS = 1000
+
+
 def read_urdf(path) -> str:
-    """The text of a URDF file (the only file access of this module)."""
-    return Path(path).read_text()
+    """The text of a URDF file (the only file access of this module).
+
+    Refused (:class:`UrdfError` naming ``urdf``): a missing file, a symbolic link loop, a folder,
+    device or pipe, a file over :data:`MAX_URDF_BYTES` (before anything is read; at most that many
+    bytes are ever read), binary data or text that is not UTF-8.
+    """
+    shown = str(path)
+    p = Path(path).expanduser()
+    try:
+        info = p.stat()
+    except OSError as err:
+        if err.errno == errno.ELOOP:
+            raise UrdfError(f"urdf: {shown!r} is a loop of symbolic links; point the link at a URDF file") from None
+        if err.errno in (errno.ENOENT, errno.ENOTDIR):
+            raise UrdfError(f"urdf: no such file {shown!r}") from None
+        raise UrdfError(f"urdf: cannot read {shown!r}: {err.strerror}") from None
+    if not stat.S_ISREG(info.st_mode):
+        raise UrdfError(f"urdf: {shown!r} is not a regular file (a folder, device or pipe); give a URDF file")
+    if info.st_size > MAX_URDF_BYTES:
+        raise UrdfError(f"urdf: {shown!r} is {info.st_size / 2**20:.1f} MiB, over the {MAX_URDF_BYTES // 2**20} MiB "
+                        "limit for a URDF; give the robot's URDF (without embedded data)")
+    try:
+        with open(p, "rb") as f:
+            data = f.read(MAX_URDF_BYTES + 1)
+    except OSError as err:
+        raise UrdfError(f"urdf: cannot read {shown!r}: {err.strerror}") from None
+    if len(data) > MAX_URDF_BYTES:  # it grew after stat
+        raise UrdfError(f"urdf: {shown!r} is over the {MAX_URDF_BYTES // 2**20} MiB limit for a URDF")
+    nul = data.find(b"\0")
+    if nul >= 0:
+        raise UrdfError(f"urdf: {shown!r} is a binary file (a NUL byte at {nul}), not a URDF; "
+                        "give the robot's .urdf (XML text)")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as err:
+        raise UrdfError(f"urdf: {shown!r} is not UTF-8 text (byte {err.start}); a binary file? give the robot's "
+                        ".urdf (XML text, UTF-8)") from None
 
 
-#: Pinocchio joint models accepted as revolute joints (nq = nv = 1).
+#: Pinocchio joint models accepted as revolute joints (nq = nv = 1), and the continuous (unbounded)
+#: ones, (cos, sin) coordinates, with the revolute model each becomes (one angle, no position limits).
 _REVOLUTE = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned")
+_CONTINUOUS = {"JointModelRUBX": "JointModelRX", "JointModelRUBY": "JointModelRY", "JointModelRUBZ": "JointModelRZ",
+               "JointModelRevoluteUnboundedUnaligned": "JointModelRevoluteUnaligned"}
+_JOINT_KIND = {"JointModelPX": "prismatic", "JointModelPY": "prismatic", "JointModelPZ": "prismatic",
+               "JointModelPrismaticUnaligned": "prismatic", "JointModelPlanar": "planar",
+               "JointModelFreeFlyer": "floating"}
+
+
+@dataclass(frozen=True)
+class ParsedUrdf:
+    """Pinocchio's model of a URDF text (``model``, read-only: copy it to change it) and the text's
+    ``<robot>`` element (``root``, for what urdfdom does not keep: mimic tags, each link's own inertial)."""
+
+    model: object
+    root: ET.Element
+
+    def links(self) -> dict[str, ET.Element]:
+        return {el.get("name"): el for el in self.root.findall("link")}
+
+    def joints(self) -> dict[str, ET.Element]:
+        return {el.get("name"): el for el in self.root.findall("joint")}
+
+
+_STDERR_LOCK = threading.Lock()
+
+
+def _pinocchio_model(pin, text: str):
+    """``(model or None, Pinocchio's exception text or None, urdfdom's error lines)``, the C++ parser's
+    stderr captured (never shown: its errors become one line of ours)."""
+    with _STDERR_LOCK, tempfile.TemporaryFile() as sink:
+        saved = os.dup(2)
+        try:
+            os.dup2(sink.fileno(), 2)
+            try:
+                model, failure = pin.buildModelFromXML(text), None
+            except (RuntimeError, ValueError) as err:
+                model, failure = None, str(err)
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        sink.seek(0)
+        noise = sink.read(64 * 1024).decode("utf-8", "replace")
+    errors = [line.split(":", 1)[1].strip() for line in noise.splitlines() if line.startswith("Error:")]
+    return model, failure, errors
+
+
+#: urdfdom's lines that add nothing to the one before (dropped from messages).
+_GENERIC = ("joint xml is not initialized correctly", "The XML stream does not contain a valid URDF model.")
+
+
+def _parser_message(errors: list[str]) -> str:
+    """urdfdom's error lines as one clause naming the element (link or joint) where it names one."""
+    lines = [e.rstrip(".") for e in errors if e not in _GENERIC] or [e.rstrip(".") for e in errors]
+    subject = None
+    for line in lines:
+        m = re.search(r"\b([Ll]ink|[Jj]oint) (?:\[([^\]]*)\]|'([^']*)')", line)
+        if m:
+            subject = f"{m.group(1).lower()} {m.group(2) if m.group(2) is not None else m.group(3)!r}"
+            break
+    reason = "; ".join(dict.fromkeys(lines[:2]))
+    return (f"{subject}: " if subject else "") + f"the URDF parser (urdfdom) rejects it: {reason}"
+
+
+def _tree_problem(parsed_root: ET.Element, model) -> str | None:
+    """Where the links are not one tree (a URDF's links and joints must be): ``None`` when they are."""
+    links = [el.get("name") for el in parsed_root.findall("link")]
+    parents: dict[str, list[str]] = {}
+    for joint in parsed_root.findall("joint"):
+        parent, child = joint.find("parent"), joint.find("child")
+        if parent is None or child is None:
+            continue
+        name, p, c = joint.get("name"), parent.get("link"), child.get("link")
+        if p == c:
+            return f"joint {name!r} has link {p!r} as both parent and child: a loop; a URDF is a tree of links"
+        parents.setdefault(c, []).append(name)
+    for link, joints in parents.items():
+        if len(joints) > 1:
+            return (f"link {link!r} is the child of joints {joints}: a closed kinematic loop; a URDF is a tree of "
+                    "links (keep one of those joints)")
+    if model is not None:
+        pin = _pinocchio()
+        bodies = {f.name for f in model.frames if f.type == pin.FrameType.BODY}
+        lost = [name for name in links if name not in bodies]
+        if lost:
+            root = model.frames[1].name if model.nframes > 1 else "?"
+            return (f"links {lost[:10]}{' …' if len(lost) > 10 else ''} are not connected to the root link {root!r} "
+                    "(their joints form a cycle); a URDF is one tree of links")
+    return None
+
+
+def _limit_problem(parsed_root: ET.Element) -> str | None:
+    for joint in parsed_root.findall("joint"):
+        limit = joint.find("limit")
+        for key in ("effort", "velocity"):
+            try:
+                value = float(limit.get(key, "0")) if limit is not None else 0.0
+            except ValueError:
+                continue
+            if value < 0:
+                return f"joint {joint.get('name')!r}: <limit {key}> is {value:g}; a limit must be ≥ 0"
+    return None
+
+
+def parse_urdf(text: str) -> ParsedUrdf:
+    """Pinocchio's model of URDF text, or :class:`UrdfError` (``urdf: …``, one line) naming what to fix
+    (module docstring: what is refused, and why)."""
+    if not isinstance(text, str) or not text.lstrip().startswith("<"):
+        raise UrdfError("urdf: expected URDF text (XML starting with '<'); to load a file use UrdfArm.from_file(path)")
+    if len(text) > MAX_URDF_BYTES:
+        raise UrdfError(f"urdf: the URDF text is over the {MAX_URDF_BYTES // 2**20} MiB limit for a URDF")
+    if "\0" in text:
+        raise UrdfError("urdf: binary data (a NUL character), not a URDF; give the robot's .urdf (XML text)")
+    pin = _pinocchio()
+    check = xml.parsers.expat.ParserCreate()
+    count = [0, 0]  # depth, links
+
+    def doctype(*_):
+        raise UrdfError("urdf: the URDF has a document type declaration (<!DOCTYPE …>, entities): URDF parsers do "
+                        "not expand entities, so their values would be dropped; remove the DOCTYPE and write the "
+                        "values out")
+
+    def start(name, _attrs):
+        count[0] += 1
+        if name == "link" and count[0] == 2:
+            count[1] += 1
+            if count[1] > MAX_URDF_LINKS:
+                raise UrdfError(f"urdf: more than {MAX_URDF_LINKS} links; a robot arm's URDF has far fewer (the "
+                                "parser's time grows with the square of the links)")
+
+    def end(_name):
+        count[0] -= 1
+
+    check.StartDoctypeDeclHandler = doctype
+    check.EntityDeclHandler = doctype
+    check.StartElementHandler = start
+    check.EndElementHandler = end
+    try:
+        check.Parse(text, True)
+    except xml.parsers.expat.ExpatError as err:
+        raise UrdfError(f"urdf: not valid XML ({xml.parsers.expat.ErrorString(err.code)}: line {err.lineno}, "
+                        f"column {err.offset + 1}); fix the URDF file") from None
+    root = ET.fromstring(text)
+    model, failure, errors = _pinocchio_model(pin, text)
+    if errors:
+        raise UrdfError(f"urdf: {_parser_message(errors)}; fix the URDF")
+    problem = _tree_problem(root, model) or (_limit_problem(root) if model is None else None)
+    if problem:
+        raise UrdfError(f"urdf: {problem}")
+    if model is None:
+        raise UrdfError(f"urdf: Pinocchio cannot build a model of it ({failure}); fix the URDF")
+    return ParsedUrdf(model, root)
+
+
+def _tip_frame(pin, model, name: str) -> int:
+    """The id of the frame ``name`` means: the link (body) frame first, then a joint's frame."""
+    if not isinstance(name, str) or not name:
+        raise UrdfError(f"tip_frame: expected a link name, got {name!r}")
+    for kind in (pin.FrameType.BODY, pin.FrameType.FIXED_JOINT, pin.FrameType.JOINT):
+        if model.existFrame(name, kind):
+            return model.getFrameId(name, kind)
+    if model.existFrame(name):  # another kind (an operational frame)
+        return model.getFrameId(name)
+    links = [f.name for f in model.frames if f.type == pin.FrameType.BODY]
+    near = difflib.get_close_matches(name, [f.name for f in model.frames if f.name != "universe"], 3)
+    shown = links if len(links) <= 30 else links[:30] + [f"… {len(links) - 30} more"]
+    hint = f"did you mean {' or '.join(map(repr, near))}? " if near else ""
+    raise UrdfError(f"tip_frame: {name!r} is not a link or joint of the URDF; {hint}its links are {shown}")
+
+
+def _inertial_problem(link: str, inertial: ET.Element | None) -> str | None:
+    """What is wrong with one link's ``<inertial>`` (``None``: a sound rigid body, point mass or massless frame)."""
+    if inertial is None:
+        return None
+    mass, tensor = inertial.find("mass"), inertial.find("inertia")
+    try:
+        m = float(mass.get("value")) if mass is not None else 0.0
+        keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+        xx, xy, xz, yy, yz, zz = (float(tensor.get(k, "0")) if tensor is not None else 0.0 for k in keys)
+    except (TypeError, ValueError):
+        return f"link {link!r}: its <inertial> is not numbers"
+    I = np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]])
+    if not (np.isfinite(m) and np.all(np.isfinite(I))):
+        return f"link {link!r}: its <inertial> has a value that is not finite"
+    if m < 0 or (m == 0 and np.any(I != 0)):
+        return (f"link {link!r}: <mass value> is {m:g}; a link's mass must be > 0 (or 0 with a zero <inertia>: a "
+                "massless frame)")
+    if np.any(I != 0):
+        ev = np.linalg.eigvalsh(I)
+        if not ev[0] > 0:
+            return (f"link {link!r}: <inertia> is not positive definite (principal moments {ev.tolist()}); give "
+                    "the link's inertia tensor about its COM (kg m²)")
+        if ev[0] + ev[1] < ev[2] * (1 - 1e-6):
+            return (f"link {link!r}: <inertia> breaks the triangle inequality (principal moments {ev.tolist()}: "
+                    f"{ev[0]:.4g} + {ev[1]:.4g} < {ev[2]:.4g}), which no rigid body has; fix the inertia tensor")
+    return None
+
+
+def chain_joints(parsed: ParsedUrdf, tip_frame: str) -> tuple[str, ...]:
+    """The moving joints from the URDF root to ``tip_frame``, root first (fixed joints are frames)."""
+    pin = _pinocchio()
+    model = parsed.model
+    parent = model.frames[_tip_frame(pin, model, tip_frame)].parentJoint
+    return tuple(model.names[int(j)] for j in model.supports[parent][1:])
 
 
 @dataclass
@@ -113,11 +387,13 @@ def _as_floats(values, name: str, n: int | None = None, *, default=None) -> tupl
 class UrdfArm:
     """A serial arm from URDF text (immutable value; Pinocchio evaluates it).
 
-    ``urdf``: the URDF text (:meth:`from_file` reads a file). ``tip_frame``: the frame
-    (link or fixed joint) whose origin is the grasp point and whose pose the grasp
-    fixes. ``joints``: the names of the revolute joints on the chain from the URDF root
-    to ``tip_frame``, root first; every joint of that chain must be named (joints off
-    the chain are locked at zero). ``base``: the pose of the URDF root in the world,
+    ``urdf``: the URDF text (:meth:`from_file` reads a file; :func:`parse_urdf` says what is
+    refused). ``tip_frame``: the frame whose origin is the grasp point and whose pose the
+    grasp fixes: a link (its frame first where a joint has the same name) or a joint.
+    ``joints``: the names of the revolute or continuous joints on the chain from the URDF
+    root to ``tip_frame``, root first; every moving joint of that chain (fixed joints are
+    frames), and by default (empty) exactly those; joints off the chain are locked at zero.
+    A continuous joint is one angle without position limits. ``base``: the pose of the URDF root in the world,
     ``(x, y, z, roll, pitch, yaw)`` (m, rad). Per joint, in the order of ``joints``:
     ``passive`` flags, ``viscous`` (N m s) and ``coulomb`` (N m) friction
     (``−(viscous·q̇ + coulomb·tanh(q̇/coulomb_velocity))``, SPEC §4) and the actuator
@@ -132,7 +408,7 @@ class UrdfArm:
 
     urdf: str
     tip_frame: str
-    joints: tuple[str, ...]
+    joints: tuple[str, ...] = ()
     base: tuple[float, ...] = (0.0,) * 6
     passive: tuple[bool, ...] = ()
     viscous: tuple[float, ...] = ()
@@ -145,15 +421,14 @@ class UrdfArm:
 
     def __post_init__(self) -> None:
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731  (frozen dataclass)
-        if not isinstance(self.urdf, str) or not self.urdf.lstrip().startswith("<"):
-            raise UrdfError("urdf: expected URDF text (XML starting with '<'); "
-                            "to load a file use UrdfArm.from_file(path)")
-        joints = (self.joints,) if isinstance(self.joints, str) else tuple(self.joints)
+        joints = (self.joints,) if isinstance(self.joints, str) else tuple(self.joints or ())
         if not all(isinstance(j, str) for j in joints):
             raise UrdfError(f"joints: expected joint names, got {self.joints}")
         set_("joints", joints)
-        n = len(joints)
         set_("base", _as_floats(self.base, "base", 6))
+        ws = _build_workspace(self)
+        set_("joints", tuple(ws.model.names[1:]))  # the chain's (the names given, or by default)
+        n = len(self.joints)
         passive = tuple(bool(p) for p in np.ravel(self.passive)) if np.size(self.passive) else (False,) * n
         if len(passive) != n:
             raise UrdfError(f"passive: expected {n} flags (one per joint of {list(joints)}), got {len(passive)}")
@@ -170,7 +445,7 @@ class UrdfArm:
             raise UrdfError(f"coulomb_velocity: must be > 0, got {self.coulomb_velocity}")
         if not self.ik_min_sigma >= 0:
             raise UrdfError(f"ik_min_sigma: must be ≥ 0, got {self.ik_min_sigma}")
-        set_("_ws", _build_workspace(self))
+        set_("_ws", ws)
 
     def __getstate__(self) -> dict:
         """Pickled without the workspace (its views point into this process's Pinocchio data)."""
@@ -182,8 +457,8 @@ class UrdfArm:
         object.__setattr__(self, "_ws", _build_workspace(self))
 
     @classmethod
-    def from_file(cls, path, tip_frame: str, joints, **options) -> "UrdfArm":
-        """The arm of the URDF file at ``path`` (its text is kept in ``urdf``)."""
+    def from_file(cls, path, tip_frame: str, joints=(), **options) -> "UrdfArm":
+        """The arm of the URDF file at ``path`` (its text is kept in ``urdf``; :func:`read_urdf`)."""
         return cls(read_urdf(path), tip_frame, tuple(joints), **options)
 
     def with_parameter_error(self, *, mass_scale: float = 1.0, inertia_scale: float = 1.0) -> "UrdfArm":
@@ -425,49 +700,118 @@ class TipSolver:
                         str(singular_pose(transform(R_t[i], p_t[i]), sigma, self._min_sigma[i])), i)
 
 
-def _build_workspace(arm: UrdfArm) -> _Workspace:
-    """Parse the URDF, check the chain against ``tip_frame`` and ``joints``, lock the rest, place the base."""
+def _check_chain(parsed: ParsedUrdf, arm: UrdfArm, chain: list[int]) -> None:
+    """Refuse, naming the field, named joints that are not the chain's, and on the chain: a joint neither
+    revolute nor continuous, a mimic joint, a link whose inertial no rigid body has, limits lower > upper."""
     pin = _pinocchio()
-    try:
-        full = pin.buildModelFromXML(arm.urdf)
-    except (RuntimeError, ValueError) as err:
-        raise UrdfError(f"urdf: Pinocchio cannot parse it: {err}") from None
-    if not full.existFrame(arm.tip_frame):
-        frames = [f.name for f in full.frames if f.name != "universe"]
-        raise UrdfError(f"tip_frame: {arm.tip_frame!r} is not a link or joint of the URDF; its frames are {frames}")
-    parent = full.frames[full.getFrameId(arm.tip_frame)].parentJoint
-    chain = [int(j) for j in full.supports[parent]][1:]  # joint ids from the root to the tip, universe dropped
+    full = parsed.model
     chain_names = [full.names[j] for j in chain]
     for name in arm.joints:
         if not full.existJointName(name):
-            fixed = full.existFrame(name) and full.frames[full.getFrameId(name)].type == pin.FrameType.FIXED_JOINT
+            fixed = full.existFrame(name, pin.FrameType.FIXED_JOINT)
             why = "a fixed joint (name only moving joints)" if fixed else "not a joint of the URDF"
             raise UrdfError(f"joints: {name!r} is {why}; the chain from the root to {arm.tip_frame!r} has joints "
                             f"{chain_names}")
         if name not in chain_names:
             raise UrdfError(f"joints: {name!r} is not on the chain from the URDF root to tip_frame {arm.tip_frame!r}; "
                             f"that chain has joints {chain_names}")
+    elements = parsed.joints()
     for j, name in zip(chain, chain_names):
         kind = full.joints[j].shortname()
-        if kind not in _REVOLUTE:
-            what = {"JointModelRUBX": "continuous", "JointModelRUBY": "continuous", "JointModelRUBZ": "continuous",
-                    "JointModelRevoluteUnboundedUnaligned": "continuous"}.get(kind, kind)
+        if kind not in _REVOLUTE and kind not in _CONTINUOUS:
+            what = _JOINT_KIND.get(kind, "")
             raise UrdfError(
-                f"joints: {name!r} on the chain to {arm.tip_frame!r} is {what}, not revolute; the cooperative model "
-                "needs revolute joints (declare it type=\"revolute\" with limits)"
+                f"joints: {name!r} on the chain to {arm.tip_frame!r} is {what + ' (' + kind + ')' if what else kind}, "
+                "not revolute; the cooperative model needs revolute or continuous joints"
             )
-    if list(arm.joints) != chain_names:
+        if not 0.999 < np.linalg.norm(_joint_axis(pin, full.joints[j])) < 1.001:
+            raise UrdfError(f"urdf: joint {name!r}: its <axis xyz> is not a direction (zero, or not of unit length); "
+                            "give the joint's rotation axis, e.g. xyz=\"0 0 1\"")
+        element = elements.get(name)
+        mimic = element.find("mimic") if element is not None else None
+        if mimic is not None:
+            raise UrdfError(f"urdf: joint {name!r} on the chain to {arm.tip_frame!r} is a mimic joint (it follows "
+                            f"{mimic.get('joint')!r}); coupled joints are not supported: remove its <mimic> or end "
+                            "the arm before it")
+        if kind in _REVOLUTE:
+            q = full.idx_qs[j]
+            lower, upper = full.lowerPositionLimit[q], full.upperPositionLimit[q]
+            if lower > upper:
+                raise UrdfError(f"urdf: joint {name!r}: <limit lower> {lower:g} is above upper {upper:g}; swap them")
+    links = parsed.links()
+    for f in full.frames:
+        if f.type == pin.FrameType.BODY and f.parentJoint and chain[0] in full.supports[f.parentJoint]:
+            problem = _inertial_problem(f.name, links[f.name].find("inertial") if f.name in links else None)
+            if problem:
+                raise UrdfError(f"urdf: {problem}")
+    if arm.joints and list(arm.joints) != chain_names:
         raise UrdfError(f"joints: {list(arm.joints)} must name every joint of the chain from the URDF root to "
                         f"{arm.tip_frame!r}, root first: {chain_names}")
+
+
+def _joint_axis(pin, jm) -> np.ndarray:
+    """A revolute joint's axis (its motion subspace's angular part, joint axes), any Pinocchio joint model."""
+    data = jm.createData()
+    q = np.zeros(jm.nq)
+    q[0] = 1.0 if jm.nq == 2 else 0.0  # (cos, sin) of zero for a continuous joint
+    jm.calc(data, q)
+    return np.reshape(np.array(data.S), (6, -1))[3:6, 0]
+
+
+def _one_angle(model):
+    """The model with each continuous joint (Pinocchio's unbounded revolute: nq = 2) a revolute joint of the
+    same axis without position limits (nq = 1); bodies, frames, limits and rotor terms kept."""
+    pin = _pinocchio()
+    if not any(jm.shortname() in _CONTINUOUS for jm in model.joints):
+        return model
+    out = pin.Model()
+    out.name = model.name
+    out.gravity = model.gravity
+    for j in range(1, model.njoints):
+        jm = model.joints[j]
+        kind = jm.shortname()
+        q, v, nq, nv = jm.idx_q, jm.idx_v, jm.nq, jm.nv
+        lower, upper = model.lowerPositionLimit[q: q + nq], model.upperPositionLimit[q: q + nq]
+        if kind in _CONTINUOUS:
+            new = _CONTINUOUS[kind]
+            jm = (pin.JointModelRevoluteUnaligned(_joint_axis(pin, jm)) if new == "JointModelRevoluteUnaligned"
+                  else getattr(pin, new)())
+            lower, upper = np.full(1, -np.inf), np.full(1, np.inf)
+        k = out.addJoint(int(model.parents[j]), jm, model.jointPlacements[j], model.names[j],
+                         model.lowerEffortLimit[v: v + nv], model.upperEffortLimit[v: v + nv],
+                         model.lowerVelocityLimit[v: v + nv], model.upperVelocityLimit[v: v + nv], lower, upper,
+                         model.lowerDryFrictionLimit[v: v + nv], model.upperDryFrictionLimit[v: v + nv],
+                         model.damping[v: v + nv])
+        out.appendBodyToJoint(k, model.inertias[j], pin.SE3.Identity())
+        vk = out.joints[k].idx_v
+        for key in ("armature", "rotorInertia", "rotorGearRatio"):
+            getattr(out, key)[vk: vk + nv] = getattr(model, key)[v: v + nv]
+    for f in list(model.frames)[1:]:  # universe is the new model's own
+        out.addFrame(pin.Frame(f), False)
+    return out
+
+
+def _build_workspace(arm: UrdfArm) -> _Workspace:
+    """Parse the URDF, check the chain against ``tip_frame`` and ``joints``, lock the rest, place the base."""
+    pin = _pinocchio()
+    parsed = parse_urdf(arm.urdf)
+    full = parsed.model
+    tip = _tip_frame(pin, full, arm.tip_frame)
+    chain = [int(j) for j in full.supports[full.frames[tip].parentJoint]][1:]  # root to tip, universe dropped
+    if not chain:
+        raise UrdfError(f"tip_frame: {arm.tip_frame!r} is fixed to the URDF root (no moving joint between them); "
+                        "give the frame at the arm's end")
+    _check_chain(parsed, arm, chain)
     lock = [j for j in range(1, full.njoints) if j not in chain]
-    model = pin.buildReducedModel(full, lock, pin.neutral(full)) if lock else full
+    model = pin.buildReducedModel(full, lock, pin.neutral(full)) if lock else full.copy()
+    model = _one_angle(model)
     base = pin.SE3(rotation_rpy(arm.base[3:]), np.asarray(arm.base[:3]))
     for j in range(1, model.njoints):
         if model.parents[j] == 0:
             model.jointPlacements[j] = base * model.jointPlacements[j]
     model.gravity = pin.Motion(np.zeros(6))
     data = model.createData()
-    frame = model.getFrameId(arm.tip_frame)
+    frame = model.getFrameId(full.frames[tip].name, full.frames[tip].type)
     tip = data.oMf[frame]  # views into Pinocchio's data, valid for its lifetime
     return _Workspace(model, data, frame, np.zeros(3), None, tip.rotation, tip.translation, data.M, data.nle, data.g)
 
