@@ -325,7 +325,7 @@ _PRISMATIC_ELBOW = _REVOLUTE_ELBOW.replace("revolute", "prismatic")
     [
         ("missing_urdf", ["system.arms[0].urdf", "no such file", "relative to the scenario file"]),
         ("not_xml", ["system.arms[0].urdf", "not valid XML"]),
-        ("bad_mass", ["system.arms[0].urdf", "upper_arm_link", "<mass value>"]),
+        ("bad_mass", ["system.arms[0].urdf", "upper_arm_link", "mass [eight] is not a float"]),
         ("tip_frame", ["system.arms[0].tip_frame", "'tool9'", "not a link or joint"]),
         ("joint_name", ["system.arms[0].joints", "'elbow_jont'", "not a joint"]),
         ("prismatic", ["system.arms[0].joints", "'elbow_joint'", "not revolute"]),

@@ -57,7 +57,6 @@ __all__ = [
     "build_task",
     "check_task_path",
     "build_disturbance",
-    "check_urdf_text",
     "urdf_text",
     "effort_disturbance",
     "joint_efforts",
@@ -114,72 +113,18 @@ def _pose_si(values) -> tuple[float, ...]:
 
 
 def urdf_text(scenario: Scenario, i: int) -> str:
-    """The URDF text of arm ``i`` (0-based): a bundled robot's, or the file's."""
+    """The URDF text of arm ``i`` (0-based): a bundled robot's, or the file's
+    (:func:`coopmanip.model.urdf.read_urdf`: size, binary data and links refused naming the field)."""
+    from coopmanip.model.urdf import UrdfError, read_urdf
     from coopmanip.robots import bundled_urdf
 
     a = scenario.system.arms[i]
     if a.urdf in BUNDLED_ARMS:
         return bundled_urdf(a.urdf)
     try:
-        return Path(a.urdf).expanduser().read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        raise ScenarioError(f"system.arms[{i}].urdf: cannot read {a.urdf!r}: {err}") from None
-
-
-def _numbers_ok(text: str | None, count: int) -> bool:
-    try:
-        values = [float(v) for v in (text or "").split()]
-    except ValueError:
-        return False
-    return len(values) == count and all(math.isfinite(v) for v in values)
-
-
-def check_urdf_text(text: str, field: str) -> None:
-    """Refuse, with one line naming ``field``, a URDF that is not XML, has no links, or has an element the
-    URDF parser would reject or silently drop (a mass, inertia, origin or axis that is not numbers, a
-    revolute joint without ``<limit>``), before Pinocchio reads it."""
-    try:
-        root = ET.fromstring(text)
-    except ET.ParseError as err:
-        raise ScenarioError(f"{field}: not valid XML ({err}); fix the URDF file") from None
-    if root.tag != "robot":
-        raise ScenarioError(f"{field}: the root element is <{root.tag}>, a URDF's is <robot>")
-    if root.find("link") is None:
-        raise ScenarioError(f"{field}: the URDF has no <link>")
-
-    def bad(where: str, what: str):
-        return ScenarioError(f"{field}: {where}: {what}; fix the URDF")
-
-    for link in root.iter("link"):
-        inertial = link.find("inertial")
-        if inertial is None:
-            continue
-        where = f"link {link.get('name')!r}"
-        mass = inertial.find("mass")
-        if mass is None or not _numbers_ok(mass.get("value"), 1) or float(mass.get("value")) < 0:
-            got = None if mass is None else mass.get("value")
-            raise bad(where, f"<mass value> must be a number ≥ 0, got {got!r}")
-        tensor = inertial.find("inertia")
-        keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
-        if tensor is None or not all(_numbers_ok(tensor.get(k), 1) for k in keys):
-            raise bad(where, "<inertia> needs numbers ixx, ixy, ixz, iyy, iyz, izz")
-    for el in root.iter():
-        if el.tag == "origin":
-            for key in ("xyz", "rpy"):
-                if el.get(key) is not None and not _numbers_ok(el.get(key), 3):
-                    raise bad("an <origin>", f"{key} must be 3 numbers, got {el.get(key)!r}")
-    for joint in root.iter("joint"):
-        where = f"joint {joint.get('name')!r}"
-        if joint.find("parent") is None or joint.find("child") is None:
-            raise bad(where, "needs <parent link> and <child link>")
-        axis = joint.find("axis")
-        if axis is not None and not _numbers_ok(axis.get("xyz"), 3):
-            raise bad(where, f"<axis xyz> must be 3 numbers, got {axis.get('xyz')!r}")
-        if joint.get("type") in ("revolute", "prismatic"):
-            limit = joint.find("limit")
-            if limit is None or not all(_numbers_ok(limit.get(k, "0"), 1) for k in ("lower", "upper", "effort",
-                                                                                     "velocity")):
-                raise bad(where, f"a {joint.get('type')} joint needs <limit lower upper effort velocity> (numbers)")
+        return read_urdf(a.urdf)
+    except UrdfError as err:
+        raise ScenarioError(f"system.arms[{i}].{err}") from None
 
 
 def _spatial_system(scenario: Scenario) -> CooperativeSystem:
@@ -193,7 +138,6 @@ def _spatial_system(scenario: Scenario) -> CooperativeSystem:
         field = f"system.arms[{i}]"
         n = a.n_joints
         text = urdf_text(scenario, i)
-        check_urdf_text(text, f"{field}.urdf")
         try:
             arm = UrdfArm(text, a.tip_frame, tuple(a.joints), base=_pose_si(a.base),
                           passive=tuple(mask[start: start + n]),
@@ -344,9 +288,10 @@ _EFFORT_WIDTH = 8.0
 
 
 def joint_efforts(urdf: str, joints) -> np.ndarray:
-    """Each named joint's ``<limit effort>`` (N m) from URDF text (0 where absent)."""
+    """Each named joint's ``<limit effort>`` (N m) from URDF text (0 where absent; the ``<robot>``'s joints,
+    not the joint references of its ``<transmission>`` elements)."""
     root = ET.fromstring(urdf)
-    limits = {j.get("name"): j.find("limit") for j in root.iter("joint")}
+    limits = {j.get("name"): j.find("limit") for j in root.findall("joint")}
     return np.array([float(limits[n].get("effort", 0.0)) if limits.get(n) is not None else 0.0 for n in joints])
 
 

@@ -18,7 +18,8 @@ Sections (defaults in brackets):
   - planar arms: base [x, y, θ°], lengths, masses, com, inertias, passive; the object's
     mass, inertia, grasps ``[[r_x, r_y, β°], …]``; ``elbows`` (±1 per arm); ``gravity`` [[0, 0]];
   - arms from URDF (a spatial system, n = 6, SPEC §5): ``urdf`` (a path relative to the
-    scenario file, or a bundled robot: "ur5e"), ``tip_frame``, ``joints`` (root first),
+    scenario file, or a bundled robot: "ur5e"), ``tip_frame``, ``joints`` (root first; by
+    default every moving joint from the root to tip_frame),
     ``base`` [x, y, z, roll°, pitch°, yaw°], ``q_home`` (deg, the IK seed), passive; the
     object's mass, ``inertia`` (3×3) or ``size`` (a uniform box), grasps
     ``[[x, y, z, roll°, pitch°, yaw°], …]`` (tip frame in the object frame); ``gravity``
@@ -373,14 +374,26 @@ _PLANAR_ARM_KEYS = ("lengths", "masses", "com", "inertias")
 _URDF_ARM_KEYS = ("tip_frame", "joints", "q_home")
 
 
+def _urdf_chain(urdf: str, tip_frame: str) -> tuple[str, ...]:
+    """The moving joints from the root of a bundled robot's or a file's URDF to ``tip_frame``, root first
+    (:func:`coopmanip.model.urdf.chain_joints`); the file's refusals as a ``ValueError`` naming the field."""
+    from coopmanip.model.urdf import UrdfError, chain_joints, parse_urdf, read_urdf
+    from coopmanip.robots import bundled_urdf
+
+    try:
+        return chain_joints(parse_urdf(bundled_urdf(urdf) if urdf in BUNDLED_ARMS else read_urdf(urdf)), tip_frame)
+    except UrdfError as err:
+        raise ValueError(str(err).splitlines()[0]) from None
+
+
 class ArmSpec(_Spec):
     """One arm: planar, or a serial chain from URDF (SPEC §5).
 
     Planar: ``lengths`` (m), ``masses`` (kg), ``com`` (m), ``inertias`` (kg m²) per link,
     ``base = [x m, y m, θ deg]``. From URDF: ``urdf`` (a path, relative to the scenario
     file, or a bundled robot: ``"ur5e"``), ``tip_frame`` (the frame whose origin is the
-    grasp point), ``joints`` (the revolute joints from the URDF root to the tip, root
-    first), ``base = [x, y, z m, roll, pitch, yaw deg]`` (the URDF root in the world),
+    grasp point), ``joints`` (the revolute or continuous joints from the URDF root to the tip,
+    root first; by default every moving joint of that chain), ``base = [x, y, z m, roll, pitch, yaw deg]`` (the URDF root in the world),
     ``q_home`` (deg; the inverse kinematics' seed, which picks the branch). A bundled robot
     supplies ``tip_frame``, ``joints`` and ``q_home``. Both: ``passive`` flags, one per joint.
     """
@@ -427,26 +440,26 @@ class ArmSpec(_Spec):
                 raise ValueError(f"{key}: an arm from URDF (urdf = {self.urdf!r}) takes its links from the URDF; "
                                  f"remove {', '.join(_PLANAR_ARM_KEYS)}, or urdf for a planar arm")
         if self.joints is not None and not self.joints:
-            raise ValueError("joints: empty; name the revolute joints from the URDF root to tip_frame, root first (a "
-                             "bundled robot's are its own when joints is left out)")
+            raise ValueError("joints: empty; name the revolute joints from the URDF root to tip_frame, root first, or "
+                             "leave joints out for every moving joint of that chain")
         bundled = BUNDLED_ARMS.get(self.urdf)
         if bundled is None:
-            if not Path(self.urdf).expanduser().is_file():
+            if not Path(self.urdf).expanduser().is_symlink() and not Path(self.urdf).expanduser().exists():
                 raise ValueError(f"urdf: no such file {self.urdf!r}; give a path relative to the scenario file, or a "
                                  f"bundled robot: {', '.join(BUNDLED_ARMS)}")
-            for key in ("tip_frame", "joints"):
-                if getattr(self, key) is None:
-                    raise ValueError(f"{key}: required for an arm from a URDF file ("
-                                     + ("the frame whose origin is the grasp point)" if key == "tip_frame" else
-                                        "the revolute joints from the URDF root to tip_frame, root first)"))
+            if self.tip_frame is None:
+                raise ValueError("tip_frame: required for an arm from a URDF file (the frame whose origin is the "
+                                 "grasp point)")
+            chain = _urdf_chain(self.urdf, self.tip_frame)  # the file is read and checked here, whatever joints says
+            _set(self, joints=list(self.joints if self.joints is not None else chain))
         else:
             tip, joints, home = bundled
             same_chain = self.tip_frame in (None, tip) and self.joints in (None, list(joints))
+            if self.joints is None:
+                joints = tuple(joints) if self.tip_frame in (None, tip) else _urdf_chain(self.urdf, self.tip_frame)
             _set(self, tip_frame=self.tip_frame or tip, joints=list(self.joints or joints),
                  q_home=self.q_home if self.q_home is not None or not same_chain else list(home))
         n = len(self.joints)
-        if n == 0:
-            raise ValueError("joints: name the revolute joints from the URDF root to tip_frame, root first")
         for name in ("q_home", "passive"):
             v = getattr(self, name)
             if v is not None and len(v) != n:
