@@ -74,7 +74,7 @@ from coopmanip.model.interface import (
 from coopmanip.model.objects import rotation_rpy, transform
 
 __all__ = ["UrdfArm", "UrdfError", "ArmKinematicsError", "TipSolver", "scale_inertials", "arm_record", "read_urdf",
-           "parse_urdf", "chain_joints", "MAX_URDF_BYTES", "MAX_URDF_LINKS"]
+           "parse_urdf", "chain_joints", "MAX_URDF_BYTES", "MAX_URDF_LINKS", "MAX_URDF_VALUE"]
 
 
 class UrdfError(ValueError):
@@ -103,6 +103,9 @@ MAX_URDF_BYTES = 2 * 1024 * 1024
 #: The most ``<link>`` elements accepted: Pinocchio's URDF parser takes time quadratic in the links
 #: (10 000 links: about 36 s on these machines); robots have a few hundred at most.
 MAX_URDF_LINKS = 1000
+#: The largest magnitude of a length (m), mass (kg) or inertia (kg m²) on an arm's chain (the bound of
+#: scenario numbers): beyond it the dynamics overflow (a 1e308 m origin makes M NaN).
+MAX_URDF_VALUE = 1e6
 
 
 def read_urdf(path) -> str:
@@ -316,6 +319,25 @@ def _tip_frame(pin, model, name: str) -> int:
     raise UrdfError(f"tip_frame: {name!r} is not a link or joint of the URDF; {hint}its links are {shown}")
 
 
+def _origin(element: ET.Element) -> np.ndarray:
+    """The ``<origin xyz>`` of a joint or inertial as urdfdom read it (zeros where absent)."""
+    origin = element.find("origin")
+    try:
+        return np.array([float(v) for v in origin.get("xyz", "0 0 0").split()]) if origin is not None else np.zeros(3)
+    except ValueError:
+        return np.zeros(3)
+
+
+def _massless(inertial: ET.Element | None) -> bool:
+    """Whether an ``<inertial>`` (already checked by :func:`_inertial_problem`) has zero mass and inertia."""
+    if inertial is None:
+        return True
+    mass, tensor = inertial.find("mass"), inertial.find("inertia")
+    values = [mass.get("value", "0")] if mass is not None else []
+    values += [tensor.get(k, "0") for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")] if tensor is not None else []
+    return all(float(v) == 0 for v in values)
+
+
 def _inertial_problem(link: str, inertial: ET.Element | None) -> str | None:
     """What is wrong with one link's ``<inertial>`` (``None``: a sound rigid body, point mass or massless frame)."""
     if inertial is None:
@@ -328,8 +350,12 @@ def _inertial_problem(link: str, inertial: ET.Element | None) -> str | None:
     except (TypeError, ValueError):
         return f"link {link!r}: its <inertial> is not numbers"
     I = np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]])
+    com = _origin(inertial)
     if not (np.isfinite(m) and np.all(np.isfinite(I))):
         return f"link {link!r}: its <inertial> has a value that is not finite"
+    if max(abs(m), np.abs(I).max(), np.abs(com).max()) > MAX_URDF_VALUE:
+        return (f"link {link!r}: its <inertial> has a value beyond ±{MAX_URDF_VALUE:g} (mass {m:g} kg, inertia up to "
+                f"{np.abs(I).max():g} kg m², COM {com.tolist()} m); give SI units (kg, m)")
     if m < 0 or (m == 0 and np.any(I != 0)):
         return (f"link {link!r}: <mass value> is {m:g}; a link's mass must be > 0 (or 0 with a zero <inertia>: a "
                 "massless frame)")
@@ -344,12 +370,25 @@ def _inertial_problem(link: str, inertial: ET.Element | None) -> str | None:
     return None
 
 
-def chain_joints(parsed: ParsedUrdf, tip_frame: str) -> tuple[str, ...]:
-    """The moving joints from the URDF root to ``tip_frame``, root first (fixed joints are frames)."""
+def _chain(parsed: ParsedUrdf, tip_frame: str, joints: tuple[str, ...] = ()) -> tuple[int, list[int]]:
+    """The tip frame's id and the joint ids from the root to it in Pinocchio's model of the whole URDF, checked
+    (:func:`_check_chain`) against ``joints`` (empty: the chain's own)."""
     pin = _pinocchio()
-    model = parsed.model
-    parent = model.frames[_tip_frame(pin, model, tip_frame)].parentJoint
-    return tuple(model.names[int(j)] for j in model.supports[parent][1:])
+    full = parsed.model
+    tip = _tip_frame(pin, full, tip_frame)
+    chain = [int(j) for j in full.supports[full.frames[tip].parentJoint]][1:]  # root to tip, universe dropped
+    if not chain:
+        raise UrdfError(f"tip_frame: {tip_frame!r} is fixed to the URDF root (no moving joint between them); "
+                        "give the frame at the arm's end")
+    _check_chain(parsed, tip_frame, tuple(joints), chain)
+    return tip, chain
+
+
+def chain_joints(parsed: ParsedUrdf, tip_frame: str) -> tuple[str, ...]:
+    """The moving joints from the URDF root to ``tip_frame``, root first (fixed joints are frames), with the
+    chain's refusals of :class:`UrdfArm` (joint kinds, mimic joints, inertials, limits)."""
+    _, chain = _chain(parsed, tip_frame)
+    return tuple(parsed.model.names[j] for j in chain)
 
 
 @dataclass
@@ -700,20 +739,20 @@ class TipSolver:
                         str(singular_pose(transform(R_t[i], p_t[i]), sigma, self._min_sigma[i])), i)
 
 
-def _check_chain(parsed: ParsedUrdf, arm: UrdfArm, chain: list[int]) -> None:
+def _check_chain(parsed: ParsedUrdf, tip_frame: str, joints: tuple[str, ...], chain: list[int]) -> None:
     """Refuse, naming the field, named joints that are not the chain's, and on the chain: a joint neither
     revolute nor continuous, a mimic joint, a link whose inertial no rigid body has, limits lower > upper."""
     pin = _pinocchio()
     full = parsed.model
     chain_names = [full.names[j] for j in chain]
-    for name in arm.joints:
+    for name in joints:
         if not full.existJointName(name):
             fixed = full.existFrame(name, pin.FrameType.FIXED_JOINT)
             why = "a fixed joint (name only moving joints)" if fixed else "not a joint of the URDF"
-            raise UrdfError(f"joints: {name!r} is {why}; the chain from the root to {arm.tip_frame!r} has joints "
+            raise UrdfError(f"joints: {name!r} is {why}; the chain from the root to {tip_frame!r} has joints "
                             f"{chain_names}")
         if name not in chain_names:
-            raise UrdfError(f"joints: {name!r} is not on the chain from the URDF root to tip_frame {arm.tip_frame!r}; "
+            raise UrdfError(f"joints: {name!r} is not on the chain from the URDF root to tip_frame {tip_frame!r}; "
                             f"that chain has joints {chain_names}")
     elements = parsed.joints()
     for j, name in zip(chain, chain_names):
@@ -721,7 +760,7 @@ def _check_chain(parsed: ParsedUrdf, arm: UrdfArm, chain: list[int]) -> None:
         if kind not in _REVOLUTE and kind not in _CONTINUOUS:
             what = _JOINT_KIND.get(kind, "")
             raise UrdfError(
-                f"joints: {name!r} on the chain to {arm.tip_frame!r} is {what + ' (' + kind + ')' if what else kind}, "
+                f"joints: {name!r} on the chain to {tip_frame!r} is {what + ' (' + kind + ')' if what else kind}, "
                 "not revolute; the cooperative model needs revolute or continuous joints"
             )
         if not 0.999 < np.linalg.norm(_joint_axis(pin, full.joints[j])) < 1.001:
@@ -730,7 +769,7 @@ def _check_chain(parsed: ParsedUrdf, arm: UrdfArm, chain: list[int]) -> None:
         element = elements.get(name)
         mimic = element.find("mimic") if element is not None else None
         if mimic is not None:
-            raise UrdfError(f"urdf: joint {name!r} on the chain to {arm.tip_frame!r} is a mimic joint (it follows "
+            raise UrdfError(f"urdf: joint {name!r} on the chain to {tip_frame!r} is a mimic joint (it follows "
                             f"{mimic.get('joint')!r}); coupled joints are not supported: remove its <mimic> or end "
                             "the arm before it")
         if kind in _REVOLUTE:
@@ -739,14 +778,26 @@ def _check_chain(parsed: ParsedUrdf, arm: UrdfArm, chain: list[int]) -> None:
             if lower > upper:
                 raise UrdfError(f"urdf: joint {name!r}: <limit lower> {lower:g} is above upper {upper:g}; swap them")
     links = parsed.links()
-    for f in full.frames:
-        if f.type == pin.FrameType.BODY and f.parentJoint and chain[0] in full.supports[f.parentJoint]:
-            problem = _inertial_problem(f.name, links[f.name].find("inertial") if f.name in links else None)
-            if problem:
-                raise UrdfError(f"urdf: {problem}")
-    if arm.joints and list(arm.joints) != chain_names:
-        raise UrdfError(f"joints: {list(arm.joints)} must name every joint of the chain from the URDF root to "
-                        f"{arm.tip_frame!r}, root first: {chain_names}")
+    into = {el.find("child").get("link"): el for el in elements.values() if el.find("child") is not None}
+    riding = [f.name for f in full.frames  # the links the chain carries (off-chain joints are locked)
+              if f.type == pin.FrameType.BODY and f.parentJoint and chain[0] in full.supports[f.parentJoint]]
+    for name in riding:
+        problem = _inertial_problem(name, links[name].find("inertial") if name in links else None)
+        if problem:
+            raise UrdfError(f"urdf: {problem}")
+        xyz = _origin(into[name]) if name in into else np.zeros(3)
+        if np.abs(xyz).max() > MAX_URDF_VALUE:
+            raise UrdfError(f"urdf: joint {into[name].get('name')!r}: its <origin xyz> {xyz.tolist()} is beyond "
+                            f"±{MAX_URDF_VALUE:g} m; give lengths in metres")
+    for j, name in zip(chain, chain_names):
+        carried = [f.name for f in full.frames if f.type == pin.FrameType.BODY and f.parentJoint
+                   and j in full.supports[f.parentJoint]]
+        if all(_massless(links[c].find("inertial") if c in links else None) for c in carried):
+            raise UrdfError(f"urdf: joint {name!r} moves no mass: the links it carries ({carried}) have no mass or "
+                            "inertia (the joint-space inertia M(q) would be singular); give them their <inertial>")
+    if joints and list(joints) != chain_names:
+        raise UrdfError(f"joints: {list(joints)} must name every joint of the chain from the URDF root to "
+                        f"{tip_frame!r}, root first: {chain_names}")
 
 
 def _joint_axis(pin, jm) -> np.ndarray:
@@ -796,12 +847,7 @@ def _build_workspace(arm: UrdfArm) -> _Workspace:
     pin = _pinocchio()
     parsed = parse_urdf(arm.urdf)
     full = parsed.model
-    tip = _tip_frame(pin, full, arm.tip_frame)
-    chain = [int(j) for j in full.supports[full.frames[tip].parentJoint]][1:]  # root to tip, universe dropped
-    if not chain:
-        raise UrdfError(f"tip_frame: {arm.tip_frame!r} is fixed to the URDF root (no moving joint between them); "
-                        "give the frame at the arm's end")
-    _check_chain(parsed, arm, chain)
+    tip, chain = _chain(parsed, arm.tip_frame, arm.joints)
     lock = [j for j in range(1, full.njoints) if j not in chain]
     model = pin.buildReducedModel(full, lock, pin.neutral(full)) if lock else full.copy()
     model = _one_angle(model)
