@@ -482,3 +482,59 @@ def test_a_stock_urdf_in_a_scenario_needs_no_joints(tmp_path):
                           "wrist_2_joint", "wrist_3_joint"]
     system = nominal_system(scenario)
     assert system.arms[0].joints == tuple(arm.joints) and system.n_q == 12
+
+
+# ---------------------------------------------------------------- a run with continuous joints
+
+
+def _ur5e_as_shipped_elsewhere() -> str:
+    """The bundled UR5e with wrist 1 and wrist 3 continuous, transmissions, a gazebo tag and missing meshes."""
+    from coopmanip.robots import bundled_urdf
+
+    text = bundled_urdf("ur5e")
+    for name in ("wrist_1_joint", "wrist_3_joint"):
+        start = text.index(f'<joint name="{name}" type="revolute">')
+        limit = text.index("<limit ", start)
+        end = text.index("/>", limit) + 2
+        text = (text[:start] + text[start:limit].replace('type="revolute"', 'type="continuous"')
+                + '<limit effort="28" velocity="3.141592653589793"/>' + text[end:])
+    extras = "".join(f'<transmission name="t_{j}"><type>transmission_interface/SimpleTransmission</type><joint '
+                     f'name="{j}"><hardwareInterface>hardware_interface/EffortJointInterface</hardwareInterface>'
+                     f'</joint><actuator name="m_{j}"/></transmission>'
+                     for j in ("shoulder_pan_joint", "wrist_1_joint", "wrist_3_joint"))
+    extras += '<gazebo reference="tool0"><material>Gazebo/Grey</material></gazebo>'
+    text = text.replace('<link name="wrist_3_link">', '<link name="wrist_3_link"><visual><geometry><mesh '
+                        'filename="package://ur_description/meshes/ur5e/visual/wrist3.dae"/></geometry></visual>', 1)
+    return text.replace("</robot>", extras + "</robot>")
+
+
+def test_a_run_with_continuous_joints_is_the_run_with_revolute_ones(tmp_path):
+    """Two UR5e from a file whose wrists 1 and 3 are continuous (with transmissions, a gazebo tag and a missing
+    mesh), joints left out: one angle per joint in the scenario, model.json and the trajectory, and the same
+    run as the bundled (revolute) UR5e to round-off (position limits do not enter the dynamics)."""
+    import json
+
+    from coopmanip.experiments import run_scenario
+    from coopmanip.io.results import write_run
+    from coopmanip.model.ur5e import UR5E_HOME, UR5E_JOINTS
+
+    text = _ur5e_as_shipped_elsewhere()
+    assert text.count('type="continuous"') == 2
+    (tmp_path / "ur5e-c.urdf").write_text(text, encoding="utf-8")
+    case = (Path(__file__).parents[1] / "src/coopmanip/scenarios/ur5e-full-game.toml").read_text(encoding="utf-8")
+    home = f"q_home = {[float(np.degrees(a)) for a in UR5E_HOME]}"
+    arm = f'urdf = "ur5e-c.urdf"\ntip_frame = "tool0"\n{home}'
+    case = re.sub(r'^urdf = "ur5e".*$', arm, case, flags=re.M)
+    path = tmp_path / "case.toml"
+    path.write_text(case, encoding="utf-8")
+    short = ["simulation.duration=0.01"]
+    scenario = load_scenario(path, short)
+    assert [a.joints for a in scenario.system.arms] == [list(UR5E_JOINTS)] * 2
+    result = run_scenario(scenario)
+    bundled = run_scenario(load_scenario("ur5e-full-game", short))
+    assert result.arrays["q"].shape == bundled.arrays["q"].shape == (11, 12)
+    for key in ("q", "dq", "tau", "x_o", "h"):
+        np.testing.assert_allclose(result.arrays[key], bundled.arrays[key], rtol=1e-9, atol=1e-9, err_msg=key)
+    write_run(result, tmp_path / "run", figures=False)
+    model = json.loads((tmp_path / "run" / "model.json").read_text())
+    assert [arm["joints"] for arm in model["plant"]["arms"]] == [list(UR5E_JOINTS)] * 2

@@ -91,7 +91,7 @@ def _pinocchio():
         import pinocchio
     except ImportError as err:  # pragma: no cover - depends on the environment
         raise UrdfError(
-            "URDF arms need Pinocchio: install it with `pip install pin` (or `pip install coopmanip[spatial]`)"
+            "URDF arms need Pinocchio, a dependency of coopmanip: install it with `pip install pin`"
         ) from err
     _PINOCCHIO.append(pinocchio)
     return pinocchio
