@@ -312,6 +312,11 @@ def test_missing_files_links_and_loops(tmp_path):
     os.mkdir(tmp_path / "folder.urdf")
     with pytest.raises(ScenarioError, match=r"system.arms\[0\].urdf: '.*folder.urdf' is not a regular file"):
         load_scenario(_scenario(tmp_path, "folder.urdf"))
+    os.mkfifo(tmp_path / "pipe.urdf")  # opening it would wait for a writer: refused from stat, never opened
+    with pytest.raises(ScenarioError, match=r"system.arms\[0\].urdf: '.*pipe.urdf' is not a regular file"):
+        load_scenario(_scenario(tmp_path, "pipe.urdf"))
+    with pytest.raises(UrdfError, match=r"urdf: '/dev/zero' is not a regular file"):
+        read_urdf("/dev/zero")
     os.symlink(tmp_path / "gone.urdf", tmp_path / "dangling.urdf")
     with pytest.raises(ScenarioError, match=r"system.arms\[0\].urdf: no such file '.*dangling.urdf'"):
         load_scenario(_scenario(tmp_path, "dangling.urdf"))
@@ -335,6 +340,16 @@ def test_bad_urdf_files_through_the_command_line(tmp_path, capfd, case):
     err = capfd.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("coopmanip: error: ") and "system.arms[0].urdf: " in err[0], err
     assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+def test_a_bundled_robot_with_another_tip_takes_that_chain(tmp_path):
+    """``urdf = "ur5e"``, ``tip_frame = "forearm_link"``, no joints: the three joints up to it (then refused by the
+    six-joint rule of spatial systems, one line naming the field)."""
+    path = _scenario(tmp_path, "ur5e", 'tip_frame = "forearm_link"')
+    scenario = load_scenario(path)
+    assert scenario.system.arms[0].joints == ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint"]
+    with pytest.raises(ScenarioError, match=r"system.arms\[0\].joints: 3 joints .*exactly six"):
+        nominal_system(scenario)
 
 
 def test_a_seven_joint_arm_is_refused_with_one_line(tmp_path):

@@ -180,7 +180,10 @@ def _pinocchio_model(pin, text: str):
     """``(model or None, Pinocchio's exception text or None, urdfdom's error lines)``, the C++ parser's
     stderr captured (never shown: its errors become one line of ours)."""
     with _STDERR_LOCK, tempfile.TemporaryFile() as sink:
-        saved = os.dup(2)
+        try:
+            saved = os.dup(2)
+        except OSError:  # stderr is closed: capture into the sink all the same, and close it again after
+            saved = None
         try:
             os.dup2(sink.fileno(), 2)
             try:
@@ -188,8 +191,12 @@ def _pinocchio_model(pin, text: str):
             except (RuntimeError, ValueError) as err:
                 model, failure = None, str(err)
         finally:
-            os.dup2(saved, 2)
-            os.close(saved)
+            if saved is None:
+                if sink.fileno() != 2:  # (the sink itself may have taken the free descriptor 2)
+                    os.close(2)
+            else:
+                os.dup2(saved, 2)
+                os.close(saved)
         sink.seek(0)
         noise = sink.read(64 * 1024).decode("utf-8", "replace")
     errors = [line.split(":", 1)[1].strip() for line in noise.splitlines() if line.startswith("Error:")]
