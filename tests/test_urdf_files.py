@@ -342,6 +342,19 @@ def test_bad_urdf_files_through_the_command_line(tmp_path, capfd, case):
     assert sorted(p.name for p in tmp_path.iterdir()) == before
 
 
+@pytest.mark.parametrize("case", ["a cycle cut off the root", "a closed loop", "a cycle off the root"])
+def test_a_campaign_on_links_that_are_not_a_tree_is_refused_at_once(tmp_path, capfd, case):
+    """``coopmanip campaign`` (a cycle of links once made one hang): exit 2, one line, nothing written."""
+    _write(tmp_path, next(c for name, c, _ in BAD_FILES if name == case))
+    path = _scenario(tmp_path, "arm.urdf")
+    before = sorted(p.name for p in tmp_path.iterdir())
+    assert main(["campaign", str(path), "--samples", "2", "--scheduler", "inline", "--out", str(tmp_path / "out"),
+                 "-q"]) == 2
+    err = capfd.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "system.arms[0].urdf: " in err[0] and "tree" in err[0], err
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
 def test_a_bundled_robot_with_another_tip_takes_that_chain(tmp_path):
     """``urdf = "ur5e"``, ``tip_frame = "forearm_link"``, no joints: the three joints up to it (then refused by the
     six-joint rule of spatial systems, one line naming the field)."""

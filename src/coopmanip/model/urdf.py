@@ -748,7 +748,9 @@ class TipSolver:
 
 def _check_chain(parsed: ParsedUrdf, tip_frame: str, joints: tuple[str, ...], chain: list[int]) -> None:
     """Refuse, naming the field, named joints that are not the chain's, and on the chain: a joint neither
-    revolute nor continuous, a mimic joint, a link whose inertial no rigid body has, limits lower > upper."""
+    revolute nor continuous, a zero axis, a mimic joint, limits lower > upper, a link the chain carries whose
+    inertial no rigid body has or is beyond :data:`MAX_URDF_VALUE` (its joint's origin too), a joint that
+    moves no mass."""
     pin = _pinocchio()
     full = parsed.model
     chain_names = [full.names[j] for j in chain]
