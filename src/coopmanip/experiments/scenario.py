@@ -374,14 +374,16 @@ _PLANAR_ARM_KEYS = ("lengths", "masses", "com", "inertias")
 _URDF_ARM_KEYS = ("tip_frame", "joints", "q_home")
 
 
-def _urdf_chain(urdf: str, tip_frame: str) -> tuple[str, ...]:
+def _urdf_chain(urdf: str, tip_frame: str, joints=()) -> tuple[str, ...]:
     """The moving joints from the root of a bundled robot's or a file's URDF to ``tip_frame``, root first
-    (:func:`coopmanip.model.urdf.chain_joints`); the file's refusals as a ``ValueError`` naming the field."""
+    (:func:`coopmanip.model.urdf.chain_joints`, ``joints`` checked against them when given); the file's
+    refusals as a ``ValueError`` naming the field."""
     from coopmanip.model.urdf import UrdfError, chain_joints, parse_urdf, read_urdf
     from coopmanip.robots import bundled_urdf
 
     try:
-        return chain_joints(parse_urdf(bundled_urdf(urdf) if urdf in BUNDLED_ARMS else read_urdf(urdf)), tip_frame)
+        text = bundled_urdf(urdf) if urdf in BUNDLED_ARMS else read_urdf(urdf)
+        return chain_joints(parse_urdf(text), tip_frame, joints or ())
     except UrdfError as err:
         raise ValueError(str(err).splitlines()[0]) from None
 
@@ -450,14 +452,13 @@ class ArmSpec(_Spec):
             if self.tip_frame is None:
                 raise ValueError("tip_frame: required for an arm from a URDF file (the frame whose origin is the "
                                  "grasp point)")
-            chain = _urdf_chain(self.urdf, self.tip_frame)  # the file is read and checked here, whatever joints says
-            _set(self, joints=list(self.joints if self.joints is not None else chain))
+            _set(self, joints=list(_urdf_chain(self.urdf, self.tip_frame, self.joints)))  # the file read and checked
         else:
             tip, joints, home = bundled
             same_chain = self.tip_frame in (None, tip) and self.joints in (None, list(joints))
-            if self.joints is None:
-                joints = tuple(joints) if self.tip_frame in (None, tip) else _urdf_chain(self.urdf, self.tip_frame)
-            _set(self, tip_frame=self.tip_frame or tip, joints=list(self.joints or joints),
+            if not same_chain:  # another tip or other joints: the bundled URDF's chain, checked
+                joints = _urdf_chain(self.urdf, self.tip_frame or tip, self.joints)
+            _set(self, tip_frame=self.tip_frame or tip, joints=list(joints),
                  q_home=self.q_home if self.q_home is not None or not same_chain else list(home))
         n = len(self.joints)
         for name in ("q_home", "passive"):

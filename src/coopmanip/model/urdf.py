@@ -391,10 +391,11 @@ def _chain(parsed: ParsedUrdf, tip_frame: str, joints: tuple[str, ...] = ()) -> 
     return tip, chain
 
 
-def chain_joints(parsed: ParsedUrdf, tip_frame: str) -> tuple[str, ...]:
+def chain_joints(parsed: ParsedUrdf, tip_frame: str, joints=()) -> tuple[str, ...]:
     """The moving joints from the URDF root to ``tip_frame``, root first (fixed joints are frames), with the
-    chain's refusals of :class:`UrdfArm` (joint kinds, mimic joints, inertials, limits)."""
-    _, chain = _chain(parsed, tip_frame)
+    chain's refusals of :class:`UrdfArm` (joint kinds, mimic joints, inertials, limits; ``joints``, when
+    given, must be exactly those)."""
+    _, chain = _chain(parsed, tip_frame, tuple(joints))
     return tuple(parsed.model.names[j] for j in chain)
 
 
