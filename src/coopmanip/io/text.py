@@ -135,10 +135,10 @@ def synthesis_lines(name: str, record: SynthesisRecord) -> list[str]:
 
 
 def lpv_gain_at_zero(record: SynthesisRecord) -> list[str]:
-    """The quasi-LPV gain F(0) (nothing for the other designs)."""
+    """The quasi-LPV gain F(0), ρ = 0 on every scheduled coordinate (nothing for the other designs)."""
     if not isinstance(record, LpvRecord):
         return []
-    F = record.synthesis.gain(np.zeros(3))
+    F = record.synthesis.gain(np.zeros(record.synthesis.options.n_params))
     return ["  F(rho = 0) (u = F x~, x~ = [dx~; x~]):", "      " + matrix_text(F)]
 
 
