@@ -324,6 +324,11 @@ def check_task_path(system: CooperativeSystem, task: Task, *, duration: float, m
             where = "task.waypoints" if isinstance(task, WaypointTask) else "task.x_start, task.x_end"
             raise TaskPathError(f"task path at t = {t:.3f} s, object pose {_pose_text(x)}: {err}; move the path "
                                 f"({where}) or the arms' bases, or lower task.min_sigma") from None
+        except np.linalg.LinAlgError:  # Newton's step from a singular seed (e.g. q_home = 0: a stretched UR5e)
+            seed = "each arm's q_home (system.arms[i].q_home)" if q is None else "the path's previous pose"
+            raise TaskPathError(f"task path at t = {t:.3f} s, object pose {_pose_text(x)}: the inverse kinematics met "
+                                f"a singular arm Jacobian on its way from {seed}; give every arm a q_home on the "
+                                "branch that holds this pose, away from singular configurations") from None
         for i, (arm, sl) in enumerate(zip(system.arms, system.slices)):
             s = float(np.linalg.svd(arm.tip_jacobian(q[sl]), compute_uv=False)[-1])
             if s < best[i]:

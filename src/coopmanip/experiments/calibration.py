@@ -196,6 +196,11 @@ def calibrate_friction(
     if set(targets) != set(REFERENCE_TARGETS):
         raise CalibrationError(f"targets: give both {', '.join(REFERENCE_TARGETS)}, got {', '.join(targets)}")
     sc = load_scenario(scenario, overrides) if isinstance(scenario, str) else scenario
+    if sc.system.spatial:
+        raise CalibrationError(
+            f"scenario: {sc.name or 'this scenario'} has arms from URDF; the friction calibration fits the planar "
+            f"rig's compensated level and residual (SPEC §6), and the friction of arms from URDF is an assumption "
+            f"([plant] viscous, coulomb), not a calibration: calibrate a planar scenario")
     base = build_experiment(sc)
     evaluations: list[tuple[float, float, float, float]] = []
     cache: dict[tuple[float, float], RunResult] = {}

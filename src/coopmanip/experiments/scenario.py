@@ -100,7 +100,8 @@ from pydantic import (
 )
 
 from coopmanip.files import plain_name
-from coopmanip.model.objects import PITCH_MARGIN
+from coopmanip.model.interface import SystemError_
+from coopmanip.model.objects import PITCH_MARGIN, check_grasp_points, check_inertia_tensor
 from coopmanip.model.system import DEFAULT_GRAVITY
 from coopmanip.model.ur5e import UR5E_HOME, UR5E_JOINTS, UR5E_TIP
 from coopmanip.presets import (
@@ -490,7 +491,27 @@ class ObjectSpec(_Spec):
         if self.size is not None and not min(self.inertia_tensor()[i][i] for i in range(3)) > 0:
             raise ValueError(f"size: a uniform box of {self.size} m and {self.mass:g} kg has a zero moment of inertia "
                              "(m/12 (b² + c²) underflows); give a larger box or mass")
+        try:
+            if isinstance(self.inertia, tuple):
+                check_inertia_tensor(self.inertia)
+            check_grasp_points([g[:3] if len(g) == 6 else g[:2] for g in self.grasps])
+        except SystemError_ as err:
+            raise ValueError(str(err)) from None
+        if self.size is not None:
+            self._grasps_on_the_box()
         return self
+
+    def _grasps_on_the_box(self) -> None:
+        """Every grasp point of a box (``size``) lies on or inside it: ``|r_k| ≤ size_k / 2`` on each axis
+        (a relative 1e-9 for the round-off of a point written on a face)."""
+        half = [0.5 * v for v in self.size]
+        for i, g in enumerate(self.grasps):
+            for k, axis in enumerate("xyz"):
+                if abs(g[k]) > half[k] * (1 + 1e-9):
+                    raise ValueError(
+                        f"grasps[{i}]: its point {axis} = {g[k]:g} m is outside the {self.size[0]:g} × "
+                        f"{self.size[1]:g} × {self.size[2]:g} m box (|{axis}| ≤ {half[k]:g} m, the COM at the "
+                        f"centre); put the grasp on the box, or give its size")
 
     def inertia_tensor(self) -> tuple[tuple[float, ...], ...]:
         """The 3×3 inertia about the COM (kg m², object axes) of a spatial object."""
@@ -1046,13 +1067,23 @@ class Scenario(_Spec):
 
     def _faults_allowed(self, n: int) -> None:
         """One fault, on an existing actuated joint, leaving a passive set the theory allows (n_a ≥ n;
-        with squeeze control and a switch, n_e > 0: paper §2.3). A fault after the end of the run
-        has no effect (a shortened run of a fault scenario runs without it)."""
+        with squeeze control and a switch, n_e > 0: paper §2.3), within the scenario: at or before its end
+        (the longer of the task and ``simulation.duration``), and detected by then where the controller
+        switches. A fault after the end of a shortened run has no effect (a shortened run of a fault
+        scenario runs without it)."""
         if not self.faults:
             return
         if len(self.faults) > 1:
             raise ValueError(f"faults: {len(self.faults)} tables; one actuator fault per run is supported")
         f, per_arm = self.faults[0], self.system.joints_per_arm
+        end = max(self.task.duration, self.duration)
+        if f.time > end:
+            raise ValueError(f"faults[0].time: {f.time:g} s is after the end of the scenario ({end:g} s, the longer of "
+                             f"task.duration and simulation.duration); give a time in [0, {end:g}]")
+        if f.switch and f.time + f.detection_delay > end:
+            raise ValueError(f"faults[0].detection_delay: {f.detection_delay:g} s puts the switch at "
+                             f"{f.time + f.detection_delay:g} s, after the end of the scenario ({end:g} s); give a "
+                             f"delay ≤ {end - f.time:g} s, or switch = false for a fault the controller never detects")
         if f.arm > len(per_arm):
             raise ValueError(f"faults[0].arm: {f.arm}, but the system has {len(per_arm)} arms (1-based)")
         if f.joint > per_arm[f.arm - 1]:

@@ -53,7 +53,46 @@ __all__ = [
     "GraspJacobians",
     "PITCH_MARGIN",
     "check_pitch_margin",
+    "MIN_GRASP_SEPARATION",
+    "check_grasp_points",
+    "check_inertia_tensor",
 ]
+
+
+#: Two grasp points closer than this (m) are one point: two arms cannot hold the object there (their tips
+#: would coincide), and the grasp matrix loses the squeeze directions between them.
+MIN_GRASP_SEPARATION = 1e-3
+
+
+def check_grasp_points(points) -> None:
+    """Refuse grasp points (m, object frame, one row per arm) of which two lie within
+    :data:`MIN_GRASP_SEPARATION`: :class:`SystemError_` ``grasps[j]: ...`` naming both grasps."""
+    r = np.asarray(points, dtype=float)
+    for j in range(1, len(r)):
+        for i in range(j):
+            d = float(np.linalg.norm(r[j] - r[i]))
+            if not d >= MIN_GRASP_SEPARATION:
+                raise SystemError_(
+                    f"grasps[{j}]: its point {r[j].tolist()} m is {d:.3g} m from grasps[{i}]'s, under "
+                    f"{MIN_GRASP_SEPARATION * 1e3:g} mm: two arms cannot hold the object at one point; move one grasp")
+
+
+def check_inertia_tensor(I) -> None:
+    """Refuse a 3 × 3 inertia about the COM that no rigid body has: not finite, not symmetric, not positive
+    definite, or principal moments breaking the triangle inequality I_a ≤ I_b + I_c (every body's moments
+    obey it, with equality only for a flat one). :class:`SystemError_` ``inertia: ...``."""
+    I = np.asarray(I, dtype=float)
+    if I.shape != (3, 3) or not np.all(np.isfinite(I)):
+        raise SystemError_(f"inertia: expected a finite 3 × 3 tensor about the COM, got {np.asarray(I).tolist()}")
+    if not np.allclose(I, I.T, rtol=0, atol=1e-12 * max(np.abs(I).max(), 1e-300)):
+        raise SystemError_(f"inertia: must be symmetric, got {I.tolist()}")
+    moments = np.linalg.eigvalsh(0.5 * (I + I.T))
+    if not moments.min() > 0:
+        raise SystemError_(f"inertia: must be positive definite, principal moments {moments.tolist()} kg m²")
+    if moments[2] > (moments[0] + moments[1]) * (1 + 1e-9):
+        raise SystemError_(f"inertia: principal moments {[float(f'{v:.6g}') for v in moments]} kg m² break the "
+                           f"triangle inequality ({moments[2]:.6g} > {moments[0]:.6g} + {moments[1]:.6g}), which "
+                           "every rigid body obeys; check the tensor (kg m², about the COM)")
 
 
 @dataclass(frozen=True)
@@ -95,6 +134,10 @@ class RigidObject:
         if any(len(g) != 3 for g in grasps):
             raise SystemError_(f"object.grasps: each grasp is (r_x, r_y, beta), got {self.grasps}")
         object.__setattr__(self, "grasps", grasps)
+        try:
+            check_grasp_points([g[:2] for g in grasps])
+        except SystemError_ as err:
+            raise SystemError_(f"object.{err}") from None
         if not (self.mass > 0 and self.inertia > 0):
             raise SystemError_(
                 f"object: mass and inertia must be > 0, got mass={self.mass}, inertia={self.inertia}"
@@ -297,17 +340,19 @@ class SpatialObject:
 
     def __post_init__(self) -> None:
         I = np.asarray(self.inertia, dtype=float)
-        if I.shape != (3, 3) or not np.all(np.isfinite(I)):
-            raise SystemError_(f"object.inertia: expected a finite 3 × 3 tensor about the COM, got {self.inertia}")
-        if not np.allclose(I, I.T, rtol=0, atol=1e-12 * max(np.abs(I).max(), 1e-300)):
-            raise SystemError_(f"object.inertia: must be symmetric, got {I.tolist()}")
-        if not np.linalg.eigvalsh(I).min() > 0:
-            raise SystemError_(f"object.inertia: must be positive definite, eigenvalues {np.linalg.eigvalsh(I)}")
+        try:
+            check_inertia_tensor(I)
+        except SystemError_ as err:
+            raise SystemError_(f"object.{err}") from None
         if not self.mass > 0:
             raise SystemError_(f"object.mass: must be > 0, got {self.mass}")
         grasps = tuple(tuple(float(v) for v in g) for g in self.grasps)
         if any(len(g) != 6 for g in grasps) or not all(np.all(np.isfinite(g)) for g in grasps):
             raise SystemError_(f"object.grasps: each grasp is (x, y, z, roll, pitch, yaw), finite, got {self.grasps}")
+        try:
+            check_grasp_points([g[:3] for g in grasps])
+        except SystemError_ as err:
+            raise SystemError_(f"object.{err}") from None
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731  (frozen dataclass)
         set_("mass", float(self.mass))
         set_("inertia", tuple(tuple(float(v) for v in row) for row in I))
