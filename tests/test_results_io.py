@@ -38,7 +38,9 @@ def saved(result, tmp_path_factory):
 
 
 def test_run_directory_holds_exactly_the_spec_files(saved):
-    assert sorted(p.name for p in saved.iterdir()) == ["model.json", "summary.json", "trajectory.npz"]
+    # the SPEC §4 files and the record that proves the folder coopmanip's (coopmanip.files.OUTPUT_RECORD)
+    assert sorted(p.name for p in saved.iterdir()) == [".coopmanip-output.json", "model.json", "summary.json",
+                                                       "trajectory.npz"]
     assert not [p for p in saved.parent.iterdir() if p.name.startswith(".")]  # no temporary left behind
 
 
@@ -125,9 +127,14 @@ def test_existing_directory_is_refused_unless_forced(result, tmp_path):
     assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
     (out / "keep.txt").unlink()
     write_run(result, out, figures=False)
-    (out / "extra.txt").write_text("x")
+    inode = out.stat().st_ino
     write_run(result, out, figures=False, overwrite=True)  # a run directory is replaced, once the new one is complete
-    assert not (out / "extra.txt").exists() and (out / "summary.json").exists()
+    assert out.stat().st_ino != inode and (out / "summary.json").exists()
+    (out / "extra.txt").write_text("x")  # a file of the user's in it: the folder is no longer coopmanip's to delete
+    with pytest.raises(ResultsError, match=r"extra\.txt \(coopmanip did not write it\)"):
+        write_run(result, out, figures=False, overwrite=True)
+    assert (out / "extra.txt").read_text() == "x"
+    (out / "extra.txt").unlink()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
     empty = tmp_path / "empty"
     empty.mkdir()

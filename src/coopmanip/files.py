@@ -10,11 +10,20 @@ it removes what a killed writer left beside the path (hidden ``.NAME.*.tmp`` and
 folders and files, and ``.NAME.lock`` files no process holds: no live writer can own them), and on failure
 the parent folders it had to create.
 Where ``fcntl`` is missing (Windows) there is no lock, and stale temporaries are left alone.
+
+**Which folders are coopmanip's.** Every output folder coopmanip writes whole (a run directory, a
+reproduction and each run directory in it) holds a record of its files, :data:`OUTPUT_RECORD`
+(:func:`record_output`): the format :data:`OUTPUT_RECORD_FORMAT` and the SHA-256 digest of every file
+under the folder, written last, when the folder is complete. :func:`foreign_entry` compares a folder with
+its record; a folder it finds anything foreign in (no record, a file the record does not list or whose
+content changed since, a link, a special file) is not coopmanip's to delete, whatever else it holds.
 """
 
 from __future__ import annotations
 
 import contextlib
+import hashlib
+import json
 import os
 import re
 import secrets
@@ -32,7 +41,7 @@ except ImportError:  # pragma: no cover  (Windows)
 
 __all__ = ["atomic_file", "write_bytes_atomic", "Terminated", "sigterm_unwinds", "terminated", "check_terminated",
            "Busy", "claimed", "remove_stale_files", "sibling_name",
-           "plain_name", "PLAIN_NAME"]
+           "plain_name", "PLAIN_NAME", "OUTPUT_RECORD", "OUTPUT_RECORD_FORMAT", "record_output", "foreign_entry"]
 
 #: A name that may become a file or folder name: letters, digits, ``_ . + -`` and inner spaces, at most 100
 #: characters, not starting with a dot or a space (no separators, no ``..``, nothing hidden).
@@ -328,3 +337,73 @@ def write_bytes_atomic(path: Path, data: bytes) -> None:
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
+
+
+# --- ownership of output folders ----------------------------------------------------------------
+
+#: The record of an output folder's files (module docstring), in the folder itself.
+OUTPUT_RECORD = ".coopmanip-output.json"
+#: Its ``format``: no other program writes a file of that name with this value.
+OUTPUT_RECORD_FORMAT = "coopmanip-output/1"
+
+
+def _digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _entries(folder: Path) -> Iterator[tuple[str, Path]]:
+    """Every entry under ``folder`` but its record, as ``(path relative to folder, path)``, folders before their
+    content, links not followed."""
+    for root, dirs, files in os.walk(folder, followlinks=False):
+        for name in sorted(dirs) + sorted(files):
+            path = Path(root) / name
+            rel = path.relative_to(folder).as_posix()
+            if rel != OUTPUT_RECORD:
+                yield rel, path
+
+
+def record_output(folder: Path) -> Path:
+    """Write ``folder``'s :data:`OUTPUT_RECORD`: the digest of every file under it (call it when the folder is
+    complete, before it is moved into place). Returns the record's path."""
+    folder = Path(folder)
+    files = {rel: _digest(path) for rel, path in _entries(folder) if path.is_file() and not path.is_symlink()}
+    record = folder / OUTPUT_RECORD
+    record.write_text(json.dumps({"format": OUTPUT_RECORD_FORMAT, "files": files}, indent=1) + "\n",
+                      encoding="utf-8")
+    return record
+
+
+def foreign_entry(folder: Path) -> str | None:
+    """What in ``folder`` coopmanip did not write, as a phrase naming it (``None``: every file under it is one
+    its :data:`OUTPUT_RECORD` lists, with the content recorded). No record, or one that is not coopmanip's, makes
+    the whole folder foreign."""
+    folder = Path(folder)
+    try:
+        record = json.loads((folder / OUTPUT_RECORD).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return f"no {OUTPUT_RECORD} (the record coopmanip writes into every output folder)"
+    except (OSError, UnicodeDecodeError, ValueError):
+        return f"{OUTPUT_RECORD} is not coopmanip's record of its files"
+    files = record.get("files") if isinstance(record, dict) else None
+    if not isinstance(files, dict) or record.get("format") != OUTPUT_RECORD_FORMAT:
+        return f"{OUTPUT_RECORD} is not coopmanip's record of its files"
+    for rel, path in _entries(folder):
+        if path.is_symlink():
+            return f"{rel} (a link, which coopmanip never writes)"
+        if path.is_dir():
+            continue
+        if not path.is_file():
+            return f"{rel} (not a plain file)"
+        if rel not in files:
+            return f"{rel} (coopmanip did not write it)"
+        try:
+            same = _digest(path) == files[rel]
+        except OSError:
+            return f"{rel} (unreadable)"
+        if not same:
+            return f"{rel} (changed since coopmanip wrote it)"
+    return None

@@ -29,7 +29,7 @@ from coopmanip.experiments.scenario import (
     VISCOUS_PER_COULOMB,
 )
 from coopmanip.experiments.synthesis import GameTheoryRecord, LpvRecord
-from coopmanip.files import check_terminated
+from coopmanip.files import check_terminated, record_output
 from coopmanip.io.results import atomic_directory, to_jsonable, write_json, write_run_files
 
 __all__ = ["REPORT_FILE", "REPRODUCE_FILE", "table_rows", "render_report", "write_reproduction"]
@@ -350,6 +350,7 @@ def write_reproduction(rep: Reproduction, out_dir: Path, *, overwrite: bool = Fa
             case_dir = tmp / case.name
             case_dir.mkdir()
             written = write_run_files(case.result, case_dir, figures=figures)
+            record_output(case_dir)  # each case a run directory of its own (run --force may replace it)
             warnings += [f"{case.name}: {w}" for w in written.warnings]
         if figures:
             _, w = _comparison_figures(rep, tmp / "figures")

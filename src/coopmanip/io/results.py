@@ -40,7 +40,7 @@ from typing import Any, Iterator, Mapping
 
 import numpy as np
 
-from coopmanip.files import Busy, check_terminated, claimed, sibling_name
+from coopmanip.files import Busy, check_terminated, claimed, foreign_entry, record_output, sibling_name
 from coopmanip.model.system import CooperativeSystem
 
 __all__ = [
@@ -192,27 +192,15 @@ def _fresh_sibling(path: Path, suffix: str) -> Path:
     raise ResultsError(f"{path}: cannot create a temporary folder next to it")
 
 
-#: The file that marks each kind of folder coopmanip writes, and the ``format`` it records (``None``: any).
-_OUTPUT_MARKERS = (("summary.json", "coopmanip-run/"), ("reproduce.json", None),
-                   ("campaign.json", "coopmanip-campaign/"), ("comparison.json", None))
-
-
 def written_by_coopmanip(folder: Path) -> bool:
-    """Whether ``folder`` is a folder coopmanip wrote: a run directory, a reproduction, a campaign or a campaign
-    comparison (its marker file is a JSON object, of coopmanip's format where it records one)."""
-    for name, fmt in _OUTPUT_MARKERS:
-        try:
-            data = json.loads((Path(folder) / name).read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, ValueError):
-            continue
-        if isinstance(data, dict) and (fmt is None or str(data.get("format", "")).startswith(fmt)):
-            return True
-    return False
+    """Whether coopmanip wrote ``folder`` and nothing else is in it (:func:`coopmanip.files.foreign_entry`)."""
+    return foreign_entry(folder) is None
 
 
 def check_out_dir(out_dir: Path, *, overwrite: bool = False) -> Path:
     """Refuse an output path that is a file, an existing folder that holds the current folder, or a non-empty
-    folder; with ``overwrite`` a non-empty folder only if coopmanip wrote it (:func:`written_by_coopmanip`).
+    folder; with ``overwrite`` a non-empty folder only if coopmanip wrote it and nothing else is in it (its
+    record lists every file, unchanged: :func:`coopmanip.files.foreign_entry`; else the foreign file is named).
     Creates nothing; returns the path absolute and normalised."""
     out_dir = Path(os.path.abspath(Path(out_dir).expanduser()))
     if not out_dir.name:
@@ -227,10 +215,11 @@ def check_out_dir(out_dir: Path, *, overwrite: bool = False) -> Path:
     if out_dir.is_dir() and any(out_dir.iterdir()):
         if not overwrite:
             raise ResultsError(f"{out_dir}: exists and is not empty; choose another --out or pass --force")
-        if not written_by_coopmanip(out_dir):
-            raise ResultsError(f"{out_dir}: is not empty and is not a folder coopmanip wrote (no run's summary.json, "
-                               "reproduce.json or campaign.json); --force replaces only coopmanip's own output: "
-                               "choose another --out")
+        foreign = foreign_entry(out_dir)
+        if foreign is not None:
+            raise ResultsError(f"{out_dir}: not a folder coopmanip wrote, or it holds more: {foreign}; --force "
+                               "replaces only a folder of coopmanip's own files, so nothing was deleted: choose "
+                               "another --out, or move that file away")
     return out_dir
 
 
@@ -255,9 +244,10 @@ def claim_out_dir(out_dir: Path, *, overwrite: bool = False) -> Iterator[Path]:
 def atomic_directory(out_dir: Path, *, overwrite: bool = False) -> Iterator[Path]:
     """Yield a fresh temporary folder next to ``out_dir``; on success rename it to ``out_dir``.
 
-    On any exception the temporary folder is removed and ``out_dir`` is untouched.
-    An existing non-empty ``out_dir`` is refused unless ``overwrite`` and coopmanip wrote it
-    (:func:`check_out_dir`), in which case it is replaced only once the new content is complete.
+    On any exception the temporary folder is removed and ``out_dir`` is untouched. The complete folder
+    gets its record of files (:func:`coopmanip.files.record_output`) before it is moved into place.
+    An existing non-empty ``out_dir`` is refused unless ``overwrite`` and coopmanip wrote it and nothing
+    else (:func:`check_out_dir`), in which case it is replaced only once the new content is complete.
     The folder is held while it is written (:func:`claim_out_dir`).
     """
     with claim_out_dir(out_dir, overwrite=overwrite) as held:
@@ -267,9 +257,11 @@ def atomic_directory(out_dir: Path, *, overwrite: bool = False) -> Iterator[Path
             raise ResultsError(f"{held}: cannot create: {err}") from None
         try:
             yield tmp
+            record_output(tmp)  # the folder is complete: its record proves it coopmanip's (--force)
             check_terminated()  # a SIGTERM swallowed while writing: the folder is not committed
             old = None
             if held.exists():
+                check_out_dir(held, overwrite=overwrite)  # nothing foreign came in while the new folder was written
                 old = sibling_name(held, "old")
                 os.replace(held, old)
             os.replace(tmp, held)
