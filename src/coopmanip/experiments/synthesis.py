@@ -36,6 +36,7 @@ from coopmanip.controllers.laws import ComputedTorqueLaw, GameTheoryLaw, LpvLaw
 from coopmanip.experiments.scenario import LpvSpec, Scenario, ScenarioError
 from coopmanip.model.arm import KinematicsError
 from coopmanip.model.system import CooperativeSystem
+from coopmanip.synthesis.errors import SynthesisError
 from coopmanip.synthesis.game import GameTheorySolution
 from coopmanip.synthesis.lpv import LpvSynthesis
 from coopmanip.task import QuinticTask
@@ -232,7 +233,7 @@ def lpv_design(spec: LpvSpec, nominal: CooperativeSystem, task: QuinticTask, *,
     design exists.
     """
     from coopmanip.synthesis.cache import default_cache_dir, synthesize_lpv_cached
-    from coopmanip.synthesis.lpv import LpvOptions, affine_basis, constant_basis, paper_basis
+    from coopmanip.synthesis.lpv import LpvOptions, affine_basis, check_problem_size, constant_basis, paper_basis
 
     n = nominal.n
     schedule, rho, rate = _lpv_to_si(spec, n)
@@ -256,6 +257,10 @@ def lpv_design(spec: LpvSpec, nominal: CooperativeSystem, task: QuinticTask, *,
         state_scale=None if scale is None else tuple(scale),
     )
     B = error_input_matrix(n)
+    try:
+        check_problem_size(options, n_states=2 * n, n_z=C1.shape[0], n_w=n)
+    except SynthesisError as err:
+        raise ScenarioError(f"controller.schedule, controller.grid_points: {err}") from None
     try:
         syn = synthesize_lpv_cached(
             quasi_lpv_a(nominal, task, at_time=spec.evaluation_time, schedule=idx), B1=B, B2=B, C1=C1,

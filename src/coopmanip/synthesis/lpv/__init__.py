@@ -19,11 +19,14 @@ No file is read or written here; the disk cache is :mod:`coopmanip.synthesis.cac
 
 from coopmanip.synthesis.lpv.certificate import LpvCertificate, LpvSynthesis, certify, restore
 from coopmanip.synthesis.lpv.formulation import (
+    MAX_SYNTHESIS_BYTES,
     PAPER_BASIS,
     Basis,
     LpvOptions,
     LpvProblem,
+    ProblemSize,
     affine_basis,
+    check_problem_size,
     constant_basis,
     grid_axes,
     grid_points,
@@ -31,6 +34,7 @@ from coopmanip.synthesis.lpv.formulation import (
     lmi_max_eigenvalue,
     lpv_problem,
     paper_basis,
+    problem_size,
     sign_combinations,
 )
 from coopmanip.synthesis.lpv.solve import solve_lpv, synthesize_lpv
@@ -41,9 +45,12 @@ __all__ = [
     "LpvOptions",
     "LpvProblem",
     "LpvSynthesis",
+    "MAX_SYNTHESIS_BYTES",
     "PAPER_BASIS",
+    "ProblemSize",
     "affine_basis",
     "certify",
+    "check_problem_size",
     "constant_basis",
     "grid_axes",
     "grid_points",
@@ -51,6 +58,7 @@ __all__ = [
     "lmi_max_eigenvalue",
     "lpv_problem",
     "paper_basis",
+    "problem_size",
     "restore",
     "sign_combinations",
     "solve_lpv",

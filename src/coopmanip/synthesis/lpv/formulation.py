@@ -28,6 +28,7 @@ solves the SDP, :mod:`.certificate` re-checks its solution.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import time
@@ -46,7 +47,11 @@ __all__ = [
     "LpvOptions",
     "LpvProblem",
     "PAPER_BASIS",
+    "MAX_SYNTHESIS_BYTES",
+    "ProblemSize",
     "affine_basis",
+    "check_problem_size",
+    "problem_size",
     "constant_basis",
     "grid_axes",
     "grid_points",
@@ -525,6 +530,115 @@ def lmi_max_eigenvalue(
 # ---------------------------------------------------------------------------
 # The problem: inputs checked, A(ρ) and the basis on the certificate grid
 # ---------------------------------------------------------------------------
+# ---------------------------------------------------------------------------
+# The size of the problem, before it is built
+# ---------------------------------------------------------------------------
+#: The largest quasi-LPV synthesis (its estimated peak memory, :func:`problem_size`) that is attempted: 2 GiB.
+#: The SDP's constraint matrix grows as (grid points × 2^k rate vertices) × S(S+1)/2 rows × the unknowns, so
+#: scheduling all six spatial coordinates on 3 points (3⁶ × 2⁶ = 46,656 LMIs of size 24, 548 unknowns) would
+#: need ≈ 0.4 TB; the bundled designs need 0.02–0.08 GB, (x, z) on 3² points 0.14 GB and (x, y, z) on 3³
+#: points ≈ 1 GB.
+MAX_SYNTHESIS_BYTES = 2 * 2**30
+
+#: Bytes per entry of the dense constraint block (n_lmis × S(S+1)/2 rows × unknowns): 8 for each of its
+#: float64 copies, the LMI coefficients and the assembled matrix (:class:`.solve._LmiData`), the solver's
+#: compressed copy (a value and a row index) and the fill of the KKT factor in the unknowns' dense columns.
+_BYTES_PER_CONSTRAINT_ENTRY = 48
+#: Bytes per entry of the certificate's eq. (19) matrices (dense points × 2^k × S_full²): the matrices, their
+#: symmetric part and the eigenvalue solver's copy, float64.
+_BYTES_PER_CERTIFICATE_ENTRY = 32
+
+
+@dataclass(frozen=True)
+class ProblemSize:
+    """What the gridded LMIs (19) of a set of options will take, estimated before anything is built.
+
+    ``n_lmis``: synthesis grid points × rate sign vertices; ``lmi_size``: rows of one LMI after the
+    Schur complement (N + n_z); ``n_variables``: the entries of the X_j, μ and ε; ``dense_points``:
+    the certificate grid; ``bytes``: the estimated peak memory of building, solving and certifying.
+    """
+
+    n_params: int
+    points_per_axis: tuple[int, ...]
+    n_lmis: int
+    lmi_size: int
+    n_variables: int
+    dense_points: int
+    bytes: int
+
+    def text(self) -> str:
+        grid = "×".join(map(str, self.points_per_axis))
+        return (f"{self.n_lmis} LMIs of size {self.lmi_size} ({grid} points × {2 ** self.n_params} rate vertices), "
+                f"{self.n_variables} unknowns, ≈ {self.bytes / 1e9:.3g} GB")
+
+
+def problem_size(options: LpvOptions, *, n_states: int, n_z: int, n_w: int) -> ProblemSize:
+    """The size of the synthesis of ``options`` for N = ``n_states`` states, ``n_z`` rows of C1 and
+    ``n_w`` disturbances (eq. 17), from the counts alone: nothing is built or evaluated.
+
+    >>> s = problem_size(LpvOptions(), n_states=6, n_z=6, n_w=3)   # the paper's grid, UArm II
+    >>> s.n_lmis, s.lmi_size, s.n_variables
+    (216, 12, 86)
+    """
+    k, pts = options.n_params, options.points_per_axis
+    grid = math.prod(pts)
+    dense = math.prod(options.dense_points_per_axis)
+    n_lmis = grid * 2**k
+    S = n_states + n_z
+    rows = S * (S + 1) // 2
+    nv = options.basis.size * n_states * (n_states + 1) // 2 + 2
+    S_full = S + n_w
+    solve = _BYTES_PER_CONSTRAINT_ENTRY * n_lmis * rows * nv
+    certificate = _BYTES_PER_CERTIFICATE_ENTRY * dense * 2**k * S_full**2
+    problem = 8 * dense * (n_states**2 + options.basis.size * (k + 1)) + 16 * grid * nv * S**2
+    return ProblemSize(k, pts, n_lmis, S, nv, dense, problem + max(solve, certificate))
+
+
+def _fewer(options: LpvOptions, k: int) -> LpvOptions:
+    """``options`` on its first ``k`` parameters (the basis kept in kind), for a smaller schedule."""
+    keep = slice(0, k)
+    names = None if options.schedule is None else options.schedule[:k]
+    basis = options.basis
+    if basis.n_params is not None:
+        angular = ["cos(" in f for f in basis.names[1 : k + 1]]
+        labels = names or tuple(str(i + 1) for i in range(k))
+        basis = paper_basis(labels, angular=angular) if basis.name == "paper" else affine_basis(k, labels)
+    return dataclasses.replace(
+        options, rho_lower=options.rho_lower[keep], rho_upper=options.rho_upper[keep],
+        rate_bounds=options.rate_bounds[keep], grid_points=options.points_per_axis[keep], basis=basis,
+        schedule=names)
+
+
+def check_problem_size(options: LpvOptions, *, n_states: int, n_z: int, n_w: int,
+                       limit: int = MAX_SYNTHESIS_BYTES) -> ProblemSize:
+    """:func:`problem_size`, refused with :class:`SynthesisError` above ``limit`` bytes
+    (:data:`MAX_SYNTHESIS_BYTES`): the message gives the estimate and the largest smaller
+    problem that fits (the first parameters of the schedule, or 2 points per axis)."""
+    size = problem_size(options, n_states=n_states, n_z=n_z, n_w=n_w)
+    if size.bytes <= limit:
+        return size
+    named = options.schedule is not None
+    what = f"schedule {list(options.schedule)}" if named else f"{options.n_params} parameters"
+    offers = []
+    for key, changed in (("grid_points", dataclasses.replace(options, grid_points=2)),
+                         ("check_factor", dataclasses.replace(options, check_factor=2))):
+        fits = problem_size(changed, n_states=n_states, n_z=n_z, n_w=n_w)
+        if getattr(changed, key) != getattr(options, key) and fits.bytes <= limit:
+            offers.append(f"the same with {key} = 2 ({fits.text()})")
+    for k in range(options.n_params - 1, 0, -1):
+        smaller = _fewer(options, k)
+        fits = problem_size(smaller, n_states=n_states, n_z=n_z, n_w=n_w)
+        if fits.bytes <= limit:
+            lead = f"schedule {list(smaller.schedule)}" if named else f"the first {k} parameters"
+            offers.append(f"{lead} ({fits.text()})")
+            break
+    offer = "; one that fits: " + ", or ".join(offers) if offers else "; no smaller schedule fits"
+    raise SynthesisError(
+        f"the quasi-LPV synthesis of {what} is too large: {size.text()} estimated, above the "
+        f"{limit / 2**30:g} GiB limit (MAX_SYNTHESIS_BYTES){offer}"
+    )
+
+
 def _matrix(name: str, value: ArrayLike) -> NDArray[np.float64]:
     try:
         a = np.array(value, dtype=float)
@@ -635,6 +749,7 @@ def lpv_problem(
         )
     if not np.any(b1):
         raise SynthesisError("B1 is zero: there is no disturbance to attenuate (γ would be 0)")
+    check_problem_size(options, n_states=N, n_z=c1.shape[0], n_w=b1.shape[1])  # before A is evaluated anywhere
     scale = None
     if options.state_scale is not None:
         if len(options.state_scale) != N:
