@@ -385,7 +385,10 @@ def foreign_entry(folder: Path) -> str | None:
     try:
         record = json.loads((folder / OUTPUT_RECORD).read_text(encoding="utf-8"))
     except FileNotFoundError:
-        return f"no {OUTPUT_RECORD} (the record coopmanip writes into every output folder)"
+        names = sorted(p.name for p in folder.iterdir())
+        shown = ", ".join(names[:3]) + (f" and {len(names) - 3} more" if len(names) > 3 else "")
+        return (f"{shown} (no {OUTPUT_RECORD}, the record of its files coopmanip writes into every output folder, "
+                "so none of them is known to be coopmanip's)")
     except (OSError, UnicodeDecodeError, ValueError):
         return f"{OUTPUT_RECORD} is not coopmanip's record of its files"
     files = record.get("files") if isinstance(record, dict) else None

@@ -533,20 +533,28 @@ def lmi_max_eigenvalue(
 # ---------------------------------------------------------------------------
 # The size of the problem, before it is built
 # ---------------------------------------------------------------------------
-#: The largest quasi-LPV synthesis (its estimated peak memory, :func:`problem_size`) that is attempted: 2 GiB.
-#: The SDP's constraint matrix grows as (grid points × 2^k rate vertices) × S(S+1)/2 rows × the unknowns, so
-#: scheduling all six spatial coordinates on 3 points (3⁶ × 2⁶ = 46,656 LMIs of size 24, 548 unknowns) would
-#: need ≈ 0.4 TB; the bundled designs need 0.02–0.08 GB, (x, z) on 3² points 0.14 GB and (x, y, z) on 3³
-#: points ≈ 1 GB.
-MAX_SYNTHESIS_BYTES = 2 * 2**30
+#: The largest quasi-LPV synthesis (its estimated peak memory, :func:`problem_size`) that is attempted: 4 GiB.
+#: The SDP grows as (grid points × 2^k rate vertices) LMIs × S(S+1)/2 rows × the unknowns, so scheduling all
+#: six spatial coordinates on 3 points (3⁶ × 2⁶ = 46,656 LMIs of size 24, 548 unknowns) would need ≈ 0.8 TB;
+#: the bundled designs are estimated at 0.09–0.21 GB, (x, z) in space on 3² points 0.42 GB, (x, y, z) on 3³
+#: points 2.65 GB (the largest the README's timings cover: 140–245 s) and four coordinates on 3⁴ points 17.5 GB.
+MAX_SYNTHESIS_BYTES = 4 * 2**30
 
-#: Bytes per entry of the dense constraint block (n_lmis × S(S+1)/2 rows × unknowns): 8 for each of its
-#: float64 copies, the LMI coefficients and the assembled matrix (:class:`.solve._LmiData`), the solver's
-#: compressed copy (a value and a row index) and the fill of the KKT factor in the unknowns' dense columns.
-_BYTES_PER_CONSTRAINT_ENTRY = 48
+#: Bytes per entry of the SDP's constraint data, counted as n_lmis × rows × (unknowns + rows) (rows =
+#: S(S+1)/2): the LMI coefficients and the assembled dense block (:class:`.solve._LmiData`), the solver's
+#: compressed copy, and its KKT matrix, whose cone blocks are rows × rows each and whose factor fills the
+#: unknowns' dense columns. Chosen above the measured peaks, as an upper estimate: the increase of the
+#: process's peak resident memory over the solve and certificate was 84 MB for the paper's grid (estimate
+#: 212 MB), 466 MB for the planar problem on 5³ points (1000 LMIs; estimate 874 MB), 286 MB for the spatial
+#: (x, z) design on 3² points (36 LMIs of size 24; estimate 420 MB) and 59 MB for the bundled spatial
+#: design (6 LMIs; estimate 87 MB), on this project's 2-core machines (/proc/self/status VmHWM, reset
+#: before the solve).
+_BYTES_PER_CONSTRAINT_ENTRY = 64
 #: Bytes per entry of the certificate's eq. (19) matrices (dense points × 2^k × S_full²): the matrices, their
 #: symmetric part and the eigenvalue solver's copy, float64.
 _BYTES_PER_CERTIFICATE_ENTRY = 32
+#: What any synthesis costs beside (the solver's set-up, its work space): 30 MB.
+_FIXED_BYTES = 30 * 10**6
 
 
 @dataclass(frozen=True)
@@ -588,10 +596,10 @@ def problem_size(options: LpvOptions, *, n_states: int, n_z: int, n_w: int) -> P
     rows = S * (S + 1) // 2
     nv = options.basis.size * n_states * (n_states + 1) // 2 + 2
     S_full = S + n_w
-    solve = _BYTES_PER_CONSTRAINT_ENTRY * n_lmis * rows * nv
+    solve = _BYTES_PER_CONSTRAINT_ENTRY * n_lmis * rows * (nv + rows)
     certificate = _BYTES_PER_CERTIFICATE_ENTRY * dense * 2**k * S_full**2
     problem = 8 * dense * (n_states**2 + options.basis.size * (k + 1)) + 16 * grid * nv * S**2
-    return ProblemSize(k, pts, n_lmis, S, nv, dense, problem + max(solve, certificate))
+    return ProblemSize(k, pts, n_lmis, S, nv, dense, _FIXED_BYTES + problem + max(solve, certificate))
 
 
 def _fewer(options: LpvOptions, k: int) -> LpvOptions:
