@@ -291,9 +291,10 @@ def test_an_inertia_no_rigid_body_has_is_refused_naming_it(tmp_path, inertia, wo
     ("uarm2-fault-game", ["faults[0].time=nan"], ["faults[0].time", "finite"]),
     ("uarm2-fault-game", ["faults[0].detection_delay=-0.01"], ["faults[0].detection_delay"]),
     ("uarm2-fault-game", ["faults[0].detection_delay=2.6"], ["faults[0].detection_delay", "switch = false"]),
-    ("uarm2-fault-game", ["system.passive=[[1, 2], [1, 3]]"], ["faults[0]", "only 2 joints are active"]),
-    ("uarm2-fault-game", ["system.passive=[[2, 1]]", "faults[0].joint=2"],
-     ["faults[0]", "no squeeze component can be controlled"]),
+    # paper §2.3: n_a ≥ n = 3 active joints, and n_e = n(m − 1) − n_p > 0 squeeze components need n_a > n
+    ("uarm2-fault-game", ["system.passive=[[1, 2], [2, 1], [2, 2]]", "squeeze.enabled=false"],
+     ["faults[0]", "only 2 joints are active"]),
+    ("uarm2-fault-game", ["system.passive=[[2, 1], [2, 2]]"], ["faults[0]", "no squeeze component can be controlled"]),
     ("uarm2-fault-game", ["faults=[{time=1, arm=1, joint=1}, {time=2, arm=1, joint=2}]"], ["faults: 2 tables"]),
 ])
 def test_bad_faults_are_one_line_naming_the_field(tmp_path, base, sets, words):
@@ -396,11 +397,12 @@ def test_force_never_deletes_a_folder_with_a_file_coopmanip_did_not_write(tmp_pa
     mine.mkdir()
     (mine / "comparison.json").write_text("{}", encoding="utf-8")
     (mine / "thesis.tex").write_text("\\section{Results}", encoding="utf-8")
-    line = refused(["run", "uarm2-full-game", "--set", SHORT, "--force"], tmp_path, "not a folder coopmanip wrote",
-                   "thesis.tex", "nothing was deleted")
-    assert "comparison.json" in line
     code, err = _run(mine, "--force")
-    assert code == 2 and sorted(p.name for p in mine.iterdir()) == ["comparison.json", "thesis.tex"]
+    line = one_error_line(err)
+    assert code == 2 and "not a folder coopmanip wrote" in line and "nothing was deleted" in line
+    assert "thesis.tex" in line and "comparison.json" in line
+    assert sorted(p.name for p in mine.iterdir()) == ["comparison.json", "thesis.tex"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mine"]  # no temporary, no lock left beside it
     run = tmp_path / "run"
     assert _run(run)[0] == 0 and (run / OUTPUT_RECORD).is_file()
     assert _run(run, "--force")[0] == 0  # a folder of coopmanip's own files is replaced

@@ -38,7 +38,9 @@ overrides:
     --set controller.gamma=3 --set simulation.duration=1.0
     --set task.x_end='[0.26, 0.40, 5.0]'   (angles in degrees)
     --set controller.kind=computed-torque  (restarts [controller] at that kind's defaults)
-  An unknown key is refused with the list of allowed keys.
+    --set 'system.arms[1].base=[1.2, 0, 0, 0, 0, 180]'  --set faults[0].time=1.0
+                                           (0-based indexes into a list of the scenario)
+  An unknown key, or an index past a list's end, is refused naming the key.
 
 run directory (coopmanip run ... --out DIR):
   summary.json    scenario, configuration, controller, synthesis, indexes, t_r,
@@ -47,6 +49,8 @@ run directory (coopmanip run ... --out DIR):
   trajectory.npz  plain arrays t, x_o, x_o_des, dx_o, dx_o_des, q, dq, tau, tau_d,
                   h, h_oS (time on axis 0; no pickle)
   figures/*.png   the run's figures
+  .coopmanip-output.json  the digest of every file: --force replaces only a folder
+                  whose files it lists, unchanged (else it refuses, naming the file)
 
 exit status: 0 success; 1 `reproduce`/`compare` finished but some case failed;
 2 an error (one line per problem on stderr, nothing written); 130 interrupted

@@ -73,7 +73,9 @@ Sections (defaults in brackets):
 Overrides (:func:`apply_overrides`) are dotted ``key=value`` strings whose value is a
 TOML literal (``controller.gamma=3``, ``task.x_end=[0.3, 0.4, 0]``); a bare word is
 taken as a string (``controller.kind=lpv``). Setting ``controller.kind`` to another
-kind starts the ``[controller]`` table afresh from that kind's defaults.
+kind starts the ``[controller]`` table afresh from that kind's defaults. A list field takes
+0-based indexes into the scenario's list (``system.arms[1].base=[...]``, ``faults[0].time=1``,
+``system.object.grasps[0][2]=0.01``).
 """
 
 from __future__ import annotations
