@@ -15,6 +15,7 @@ import io
 import json
 import math
 import os
+import re
 import tempfile
 from pathlib import Path
 
@@ -518,15 +519,24 @@ def _toml_file(data: dict) -> str:
     return "".join(f"{json.dumps(k)} = {_toml(v)}\n" for k, v in data.items())
 
 
-def _outcome(argv, out: Path) -> tuple[int, str]:
+def _outcome(argv, out: Path) -> tuple[int, set[str]]:
+    """Run ``argv``: ``(0, set())`` for a finished run (read back), or ``(2, the fields named)``: one line per
+    problem, each naming its field after the source, nothing written."""
     code, _, err = cli([*argv, "--out", out, "--no-figures", "-q"])
     if code == 0:
         assert "error" not in err and "Traceback" not in err, err
         load_run(out)
-        return 0, ""
+        return 0, set()
     assert code == 2, (code, err)
     assert not out.exists()
-    return 2, one_error_line(err)
+    lines = err.strip().splitlines()
+    assert lines and all(ln.startswith("coopmanip: error: ") for ln in lines), lines
+    assert "Traceback" not in err and BUG not in err and "unexpected" not in err, err
+    named = set()
+    for ln in lines:
+        text = ln.split("(with --set): ", 1)[1] if "(with --set): " in ln else ln.removeprefix("coopmanip: error: ")
+        named.add(re.sub(r"(\.size|\.encoder_counts)\[\d+\]$", r"\1", text.split(":", 1)[0]))
+    return 2, named
 
 
 FAULTS = st.fixed_dictionaries({
@@ -538,29 +548,24 @@ FAULTS = st.fixed_dictionaries({
 })
 
 
-def _fault_problem(f: dict, underactuated: bool) -> str | None:
-    """The field a fault on the UArm II pair (2 arms × 3 joints, a 5 s task) must be refused for, by the rules of
+def _fault_problems(f: dict, underactuated: bool) -> set[str]:
+    """The fields a fault on the UArm II pair (2 arms × 3 joints, a 5 s task) is refused for, by the rules of
     SPEC §7 and paper §2.3 (n_a ≥ 3 active joints and n_e > 0 controllable squeeze components hold for one failed
-    joint of six, and for one more beside the underactuated case's passive joint)."""
-    if not (math.isfinite(f["time"]) and f["time"] >= 0):
-        return "faults[0].time"
-    if not math.isfinite(f["detection_delay"]) or f["detection_delay"] < 0:
-        return "faults[0].detection_delay"
-    if f["arm"] < 1:
-        return "faults[0].arm"
-    if f["joint"] < 1:
-        return "faults[0].joint"
-    if f["time"] > 5.0:
-        return "faults[0].time"
-    if f["switch"] and f["time"] + f["detection_delay"] > 5.0:
-        return "faults[0].detection_delay"
-    if f["arm"] > 2:
-        return "faults[0].arm"
-    if f["joint"] > 3:
-        return "faults[0].joint"
-    if underactuated and (f["arm"], f["joint"]) == (1, 1):
-        return "faults[0]"
-    return None
+    joint of six, and for one more beside the underactuated case's passive joint): every field out of its range
+    at once, else the first rule of the whole table that fails."""
+    field = {key for key, bad in (
+        ("faults[0].time", not (math.isfinite(f["time"]) and f["time"] >= 0)),
+        ("faults[0].detection_delay", not (math.isfinite(f["detection_delay"]) and f["detection_delay"] >= 0)),
+        ("faults[0].arm", f["arm"] < 1), ("faults[0].joint", f["joint"] < 1)) if bad}
+    if field:
+        return field
+    for key, bad in (("faults[0].time", f["time"] > 5.0),
+                     ("faults[0].detection_delay", f["switch"] and f["time"] + f["detection_delay"] > 5.0),
+                     ("faults[0].arm", f["arm"] > 2), ("faults[0].joint", f["joint"] > 3),
+                     ("faults[0]", underactuated and (f["arm"], f["joint"]) == (1, 1))):
+        if bad:
+            return {key}
+    return set()
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -568,13 +573,9 @@ def _fault_problem(f: dict, underactuated: bool) -> str | None:
 def test_any_faults_table_runs_or_is_refused_naming_its_field(fault, underactuated):
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "out"
-        code, line = _outcome(["run", "uarm2-fault-game", *_sets([SHORT, f"system.underactuated={_toml(underactuated)}",
-                                                                 f"faults=[{_toml(fault)}]"])], out)
-    problem = _fault_problem(fault, underactuated)
-    if problem is None:
-        assert code == 0, line
-    else:
-        assert code == 2 and f"(with --set): {problem}" in line, (problem, line)
+        code, named = _outcome(["run", "uarm2-fault-game", *_sets([SHORT, f"system.underactuated={_toml(underactuated)}",
+                                                                  f"faults=[{_toml(fault)}]"])], out)
+    assert named == _fault_problems(fault, underactuated) and code == (2 if named else 0), named
 
 
 SENSORS = st.fixed_dictionaries({}, optional={
@@ -588,35 +589,26 @@ SENSORS = st.fixed_dictionaries({}, optional={
 })
 
 
-def _sensor_problem(s: dict, nyquist: float) -> str | None:
-    """The first field the README's ranges refuse: noise ≥ 0 and finite, 16 ≤ encoder_counts ≤ 2³⁰, cutoffs in
-    (0, Nyquist], indexes_from 'plant' or 'measured'."""
-    for key in ("q", "dq", "h"):
-        if key in s and not (math.isfinite(s[key]) and s[key] >= 0):
-            return f"sensors.{key}"
-    if "encoder_counts" in s and not 16 <= s["encoder_counts"] <= 2**30:
-        return "sensors.encoder_counts"
-    for key in ("velocity_filter", "wrench_filter"):
-        if key in s and not 0 < s[key] <= nyquist:
-            return f"sensors.{key}"
-    if "indexes_from" in s and s["indexes_from"] not in ("plant", "measured"):
-        return "sensors.indexes_from"
-    return None
+def _sensor_problems(s: dict, nyquist: float) -> set[str]:
+    """The fields the README's ranges refuse: noise ≥ 0 and finite, 16 ≤ encoder_counts ≤ 2³⁰, cutoffs > 0,
+    indexes_from 'plant' or 'measured' (each field on its own), else the first cutoff above the Nyquist
+    frequency (a rule of the whole scenario: it depends on simulation.dt)."""
+    field = {f"sensors.{k}" for k in ("q", "dq", "h") if k in s and not (math.isfinite(s[k]) and s[k] >= 0)}
+    field |= {"sensors.encoder_counts"} if "encoder_counts" in s and not 16 <= s["encoder_counts"] <= 2**30 else set()
+    field |= {f"sensors.{k}" for k in ("velocity_filter", "wrench_filter") if k in s and not s[k] > 0}
+    field |= {"sensors.indexes_from"} if s.get("indexes_from", "plant") not in ("plant", "measured") else set()
+    if field:
+        return field
+    return next(({f"sensors.{k}"} for k in ("velocity_filter", "wrench_filter") if s.get(k, 0) > nyquist), set())
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(sensors=SENSORS)
 def test_any_sensors_table_runs_or_is_refused_naming_its_field(sensors):
     with tempfile.TemporaryDirectory() as tmp:
-        code, line = _outcome(["run", "uarm2-full-game", *_sets([SHORT, f"sensors={_toml(sensors)}"])],
-                              Path(tmp) / "out")
-    problem = _sensor_problem(sensors, nyquist=500.0)
-    if problem is None:
-        assert code == 0, line
-    else:
-        assert code == 2 and "sensors." in line, (problem, line)
-        field = line.split("(with --set): ")[1].split(":")[0]
-        assert _sensor_problem({k: v for k, v in sensors.items() if f"sensors.{k}" == field}, 500.0) == field, line
+        code, named = _outcome(["run", "uarm2-full-game", *_sets([SHORT, f"sensors={_toml(sensors)}"])],
+                               Path(tmp) / "out")
+    assert named == _sensor_problems(sensors, nyquist=500.0) and code == (2 if named else 0), named
 
 
 _BOX = (0.2, 0.2, 0.15)
@@ -647,26 +639,25 @@ def _object_table(d: dict) -> dict:
     return table
 
 
-def _object_problem(t: dict) -> str | None:
-    """The field the object must be refused for: mass > 0 (finite), sides > 0, an inertia whose principal
-    moments obey the triangle inequality, grasp points 1 mm apart or more, and on the box where its size is
-    given."""
-    if not (math.isfinite(t["mass"]) and t["mass"] > 0):
-        return "system.object.mass"
-    if "size" in t and min(t["size"]) <= 0:
-        return "system.object.size"
+def _object_problems(t: dict) -> set[str]:
+    """The fields the object is refused for: mass > 0 and finite, sides > 0 (each field on its own), else the
+    first rule of the table that fails: an inertia whose principal moments obey the triangle inequality, grasp
+    points 1 mm apart or more, on the box where its size is given."""
+    field = {"system.object.mass"} if not (math.isfinite(t["mass"]) and t["mass"] > 0) else set()
+    field |= {"system.object.size"} if "size" in t and min(t["size"]) <= 0 else set()
+    if field:
+        return field
     if "inertia" in t:
         d = sorted(t["inertia"][i][i] for i in range(3))
         if d[2] > d[0] + d[1]:
-            return "system.object.inertia"
+            return {"system.object.inertia"}
     p = [np.array(g[:3]) for g in t["grasps"]]
     if np.linalg.norm(p[1] - p[0]) < MIN_GRASP_SEPARATION:
-        return "system.object.grasps[1]"
-    if "size" in t:
-        for i, g in enumerate(t["grasps"]):
-            if any(abs(g[k]) > t["size"][k] / 2 * (1 + 1e-9) for k in range(3)):
-                return f"system.object.grasps[{i}]"
-    return None
+        return {"system.object.grasps[1]"}
+    for i, g in enumerate(t["grasps"]):
+        if "size" in t and any(abs(g[k]) > t["size"][k] / 2 * (1 + 1e-9) for k in range(3)):
+            return {f"system.object.grasps[{i}]"}
+    return set()
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -680,9 +671,9 @@ def test_any_object_table_runs_or_is_refused_naming_its_field(draw):
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "case.toml"
         path.write_text(_toml_file(data), encoding="utf-8")
-        code, line = _outcome(["run", path, "--set", "simulation.duration=0.005"], Path(tmp) / "out")
-    problem = _object_problem(table)
-    if problem is None:
-        assert code == 0 or "task path at t = " in line, line
-    else:
-        assert code == 2 and f"(with --set): {problem}" in line, (problem, line)
+        code, named = _outcome(["run", path, "--set", "simulation.duration=0.005"], Path(tmp) / "out")
+    expected = _object_problems(table)
+    if expected or code == 0:
+        assert named == expected and code == (2 if expected else 0), (expected, named)
+    else:  # valid, but the moved grasps put the path out of the arms' reach: the line names the time
+        assert len(named) == 1 and next(iter(named)).startswith("task path at t = "), named
