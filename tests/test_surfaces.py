@@ -258,7 +258,8 @@ def test_an_index_on_any_field_that_is_not_a_list_is_refused_naming_it(entry, in
     (["system.object.grasps[1]=[0.3, 0, 0, 0, 90, 180]"], ["system.object.grasps[1]", "x = 0.3 m is outside"]),
     (["system.object.grasps[0]=[-0.1, 0, 0.2, 0, 90, 0]"], ["system.object.grasps[0]", "z = 0.2 m is outside"]),
     (["system.object.mass=0"], ["system.object.mass"]),
-    (["system.arms[0].q_home=[0, 0, 0, 0, 0, 0]"], ["t = 0.000 s", "singular", "q_home"]),
+    (["system.arms[0].q_home=[0, 0, 0, 0, 0, 0]"], ["t = 0.000 s", "singular", "q_home"]),  # a singular seed
+    (["task.min_sigma=0.5"], ["task path at t = 0.000 s", "arm 1: near a singularity", "task.min_sigma"]),
     (["task.waypoints[0]=[0.55, 0, 0.35, 0, 85, 0]"], ["task.waypoints[0]", "pitch 85°"]),
 ])
 def test_bad_spatial_object_input_is_one_line_naming_the_field(tmp_path, sets, words):
