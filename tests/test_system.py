@@ -269,7 +269,9 @@ def test_three_arm_counts(three_arm, three_arm_under):
 
 
 def _obj(m):
-    return RigidObject(0.025, 2.3e-5, grasps=tuple((0.046 * (-1) ** (i + 1), 0.0, np.pi / 2) for i in range(m)))
+    # m grasp points spread over the bar, ±0.046 m at its ends (two grasps at one point are refused)
+    return RigidObject(0.025, 2.3e-5, grasps=tuple((0.046 * (2 * i / max(m - 1, 1) - 1), 0.0, np.pi / 2)
+                                                   for i in range(m)))
 
 
 def test_refuses_an_arm_with_two_joints():

@@ -103,7 +103,7 @@ from pydantic import (
 
 from coopmanip.files import plain_name
 from coopmanip.model.interface import SystemError_
-from coopmanip.model.objects import PITCH_MARGIN, check_grasp_points, check_inertia_tensor
+from coopmanip.model.objects import PITCH_MARGIN, check_grasp_points, check_rigid_body_inertia
 from coopmanip.model.system import DEFAULT_GRAVITY
 from coopmanip.model.ur5e import UR5E_HOME, UR5E_JOINTS, UR5E_TIP
 from coopmanip.presets import (
@@ -495,7 +495,7 @@ class ObjectSpec(_Spec):
                              "(m/12 (b² + c²) underflows); give a larger box or mass")
         try:
             if isinstance(self.inertia, tuple):
-                check_inertia_tensor(self.inertia)
+                check_rigid_body_inertia(self.inertia)
             check_grasp_points([g[:3] if len(g) == 6 else g[:2] for g in self.grasps])
         except SystemError_ as err:
             raise ValueError(str(err)) from None

@@ -56,6 +56,7 @@ __all__ = [
     "MIN_GRASP_SEPARATION",
     "check_grasp_points",
     "check_inertia_tensor",
+    "check_rigid_body_inertia",
 ]
 
 
@@ -78,9 +79,8 @@ def check_grasp_points(points) -> None:
 
 
 def check_inertia_tensor(I) -> None:
-    """Refuse a 3 × 3 inertia about the COM that no rigid body has: not finite, not symmetric, not positive
-    definite, or principal moments breaking the triangle inequality I_a ≤ I_b + I_c (every body's moments
-    obey it, with equality only for a flat one). :class:`SystemError_` ``inertia: ...``."""
+    """Refuse a 3 × 3 inertia about the COM that is not finite, not symmetric or not positive definite
+    (:class:`SystemError_` ``inertia: ...``): what every model of the object needs."""
     I = np.asarray(I, dtype=float)
     if I.shape != (3, 3) or not np.all(np.isfinite(I)):
         raise SystemError_(f"inertia: expected a finite 3 × 3 tensor about the COM, got {np.asarray(I).tolist()}")
@@ -89,6 +89,15 @@ def check_inertia_tensor(I) -> None:
     moments = np.linalg.eigvalsh(0.5 * (I + I.T))
     if not moments.min() > 0:
         raise SystemError_(f"inertia: must be positive definite, principal moments {moments.tolist()} kg m²")
+
+
+def check_rigid_body_inertia(I) -> None:
+    """:func:`check_inertia_tensor`, and principal moments that obey the triangle inequality I_a ≤ I_b + I_c,
+    as every rigid body's do (equality only for a flat one): a tensor a user gives for a real object. (The
+    model itself needs only the former; a test may give it any positive definite tensor.)"""
+    check_inertia_tensor(I)
+    I = np.asarray(I, dtype=float)
+    moments = np.linalg.eigvalsh(0.5 * (I + I.T))
     if moments[2] > (moments[0] + moments[1]) * (1 + 1e-9):
         raise SystemError_(f"inertia: principal moments {[float(f'{v:.6g}') for v in moments]} kg m² break the "
                            f"triangle inequality ({moments[2]:.6g} > {moments[0]:.6g} + {moments[1]:.6g}), which "
