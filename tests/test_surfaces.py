@@ -626,13 +626,17 @@ def _object_draw():
         "x": st.tuples(grasp_x, grasp_x.map(lambda v: -v)),
         "dy": st.tuples(offset, offset),
         "same": st.booleans(),
+        "short": st.sampled_from([None, None, None, 0, 1]),  # a grasp of 3 numbers, a planar one
     })
 
 
 def _object_table(d: dict) -> dict:
     g0 = [d["x"][0], d["dy"][0], 0.0, 0.0, 90.0, 0.0]
     g1 = list(g0[:3]) + [0.0, 90.0, 0.0] if d["same"] else [d["x"][1], d["dy"][1], 0.0, 0.0, 90.0, 180.0]
-    table = {"mass": d["mass"], "grasps": [g0, g1]}
+    grasps = [g0, g1]
+    if d["short"] is not None:
+        grasps[d["short"]] = grasps[d["short"]][:3]
+    table = {"mass": d["mass"], "grasps": grasps}
     if d["inertia"] is not None:
         table["inertia"] = [[d["inertia"][i] if i == j else 0.0 for j in range(3)] for i in range(3)]
     else:
@@ -642,8 +646,8 @@ def _object_table(d: dict) -> dict:
 
 def _object_problems(t: dict) -> set[str]:
     """The fields the object is refused for: mass > 0 and finite, sides > 0 (each field on its own), else the
-    first rule of the table that fails: an inertia whose principal moments obey the triangle inequality, grasp
-    points 1 mm apart or more, on the box where its size is given."""
+    first rule of the table that fails: an inertia whose principal moments obey the triangle inequality, six
+    numbers per grasp, grasp points 1 mm apart or more, on the box where its size is given."""
     field = {"system.object.mass"} if not (math.isfinite(t["mass"]) and t["mass"] > 0) else set()
     field |= {"system.object.size"} if "size" in t and min(t["size"]) <= 0 else set()
     if field:
@@ -652,6 +656,9 @@ def _object_problems(t: dict) -> set[str]:
         d = sorted(t["inertia"][i][i] for i in range(3))
         if d[2] > d[0] + d[1]:
             return {"system.object.inertia"}
+    short = [i for i, g in enumerate(t["grasps"]) if len(g) != 6]
+    if short:
+        return {f"system.object.grasps[{short[0]}]"}
     p = [np.array(g[:3]) for g in t["grasps"]]
     if np.linalg.norm(p[1] - p[0]) < MIN_GRASP_SEPARATION:
         return {"system.object.grasps[1]"}

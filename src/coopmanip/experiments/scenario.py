@@ -496,10 +496,11 @@ class ObjectSpec(_Spec):
         try:
             if isinstance(self.inertia, tuple):
                 check_rigid_body_inertia(self.inertia)
-            check_grasp_points([g[:3] if len(g) == 6 else g[:2] for g in self.grasps])
+            if len({len(g) for g in self.grasps}) == 1:  # (grasps of mixed sizes: refused by the system's check)
+                check_grasp_points([g[:3] if len(g) == 6 else g[:2] for g in self.grasps])
         except SystemError_ as err:
             raise ValueError(str(err)) from None
-        if self.size is not None:
+        if self.size is not None and all(len(g) == 6 for g in self.grasps):
             self._grasps_on_the_box()
         return self
 
