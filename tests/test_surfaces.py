@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from coopmanip.cli import main
@@ -527,7 +527,9 @@ def _outcome(argv, out: Path) -> tuple[int, set[str]]:
     if code == 0:
         assert "error" not in err and "Traceback" not in err, err
         load_run(out)
+        event("valid: the run finished")
         return 0, set()
+    event("refused")
     assert code == 2, (code, err)
     assert not out.exists()
     lines = err.strip().splitlines()
@@ -540,11 +542,13 @@ def _outcome(argv, out: Path) -> tuple[int, set[str]]:
     return 2, named
 
 
+#: Mostly in range (a fault on one of the six joints within the task), each field sometimes out of it.
 FAULTS = st.fixed_dictionaries({
-    "time": st.one_of(st.floats(-1.0, 7.0), st.sampled_from([0.0, 5.0, math.nan, math.inf])),
-    "arm": st.integers(-1, 4),
-    "joint": st.integers(-1, 5),
-    "detection_delay": st.one_of(st.floats(-0.1, 6.0), st.just(0.0)),
+    "time": st.one_of(st.floats(0.0, 4.9), st.floats(0.0, 4.9), st.floats(-1.0, 7.0),
+                      st.sampled_from([0.0, 5.0, math.nan, math.inf])),
+    "arm": st.one_of(st.integers(1, 2), st.integers(1, 2), st.integers(-1, 4)),
+    "joint": st.one_of(st.integers(1, 3), st.integers(1, 3), st.integers(-1, 5)),
+    "detection_delay": st.one_of(st.floats(0.0, 0.1), st.floats(0.0, 0.1), st.floats(-0.1, 6.0)),
     "switch": st.booleans(),
 })
 
