@@ -1341,7 +1341,7 @@ def _parse_value(key: str, text: str):
 
 #: One part of an override key: a field name and any 0-based list indexes, ``arms``, ``arms[1]``,
 #: ``waypoints[2][0]``.
-_KEY_PART = re.compile(r"(?P<name>[A-Za-z_]\w*)(?P<indexes>(?:\[\d+\])*)")
+_KEY_PART = re.compile(r"(?P<name>[A-Za-z_][A-Za-z0-9_]*)(?P<indexes>(?:\[[0-9]+\])*)")
 
 
 def _split_key(item: str, key: str) -> list[tuple[str, list[int]]]:
@@ -1352,7 +1352,7 @@ def _split_key(item: str, key: str) -> list[tuple[str, list[int]]]:
         if match is None:
             raise ScenarioError(f"--set {item!r}: expected dotted.key=value with 0-based list indexes where a field "
                                 f"is a list, e.g. controller.gamma=3 or system.arms[1].base=[1.1, 0, 0, 0, 0, 180]")
-        parts.append((match["name"], [int(i) for i in re.findall(r"\d+", match["indexes"])]))
+        parts.append((match["name"], [int(i) for i in re.findall(r"[0-9]+", match["indexes"])]))
     return parts
 
 
