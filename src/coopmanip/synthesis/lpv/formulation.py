@@ -546,9 +546,10 @@ MAX_SYNTHESIS_BYTES = 4 * 2**30
 #: unknowns' dense columns. Chosen above the measured peaks, as an upper estimate: the increase of the
 #: process's peak resident memory over the solve and certificate was 84 MB for the paper's grid (estimate
 #: 212 MB), 466 MB for the planar problem on 5³ points (1000 LMIs; estimate 874 MB), 286 MB for the spatial
-#: (x, z) design on 3² points (36 LMIs of size 24; estimate 420 MB) and 59 MB for the bundled spatial
-#: design (6 LMIs; estimate 87 MB), on this project's 2-core machines (/proc/self/status VmHWM, reset
-#: before the solve).
+#: (x, z) design on 3² points (36 LMIs of size 24; estimate 420 MB), 476 MB for (x, y, z) on 2³ points
+#: (64 LMIs, 72 after a refinement round; estimate 808 MB) and 59 MB for the bundled spatial design
+#: (6 LMIs; estimate 87 MB), on this project's 2-core machines (/proc/self/status VmHWM, reset before the
+#: solve).
 _BYTES_PER_CONSTRAINT_ENTRY = 64
 #: Bytes per entry of the certificate's eq. (19) matrices (dense points × 2^k × S_full²): the matrices, their
 #: symmetric part and the eigenvalue solver's copy, float64.
