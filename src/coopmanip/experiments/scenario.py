@@ -74,7 +74,9 @@ Sections (defaults in brackets):
 Overrides (:func:`apply_overrides`) are dotted ``key=value`` strings whose value is a
 TOML literal (``controller.gamma=3``, ``task.x_end=[0.3, 0.4, 0]``); a bare word is
 taken as a string (``controller.kind=lpv``). Setting ``controller.kind`` to another
-kind starts the ``[controller]`` table afresh from that kind's defaults.
+kind starts the ``[controller]`` table afresh from that kind's defaults. A list field takes
+0-based indexes into the scenario's list (``system.arms[1].base=[...]``, ``faults[0].time=1``,
+``system.object.grasps[0][2]=0.01``).
 """
 
 from __future__ import annotations
@@ -101,7 +103,8 @@ from pydantic import (
 )
 
 from coopmanip.files import plain_name
-from coopmanip.model.objects import PITCH_MARGIN
+from coopmanip.model.interface import SystemError_
+from coopmanip.model.objects import PITCH_MARGIN, check_grasp_points, check_rigid_body_inertia
 from coopmanip.model.system import DEFAULT_GRAVITY
 from coopmanip.model.ur5e import UR5E_HOME, UR5E_JOINTS, UR5E_TIP
 from coopmanip.presets import (
@@ -504,7 +507,28 @@ class ObjectSpec(_Spec):
         if self.size is not None and not min(self.inertia_tensor()[i][i] for i in range(3)) > 0:
             raise ValueError(f"size: a uniform box of {self.size} m and {self.mass:g} kg has a zero moment of inertia "
                              "(m/12 (b² + c²) underflows); give a larger box or mass")
+        try:
+            if isinstance(self.inertia, tuple):
+                check_rigid_body_inertia(self.inertia)
+            if len({len(g) for g in self.grasps}) == 1:  # (grasps of mixed sizes: refused by the system's check)
+                check_grasp_points([g[:3] if len(g) == 6 else g[:2] for g in self.grasps])
+        except SystemError_ as err:
+            raise ValueError(str(err)) from None
+        if self.size is not None and all(len(g) == 6 for g in self.grasps):
+            self._grasps_on_the_box()
         return self
+
+    def _grasps_on_the_box(self) -> None:
+        """Every grasp point of a box (``size``) lies on or inside it: ``|r_k| ≤ size_k / 2`` on each axis
+        (a relative 1e-9 for the round-off of a point written on a face)."""
+        half = [0.5 * v for v in self.size]
+        for i, g in enumerate(self.grasps):
+            for k, axis in enumerate("xyz"):
+                if abs(g[k]) > half[k] * (1 + 1e-9):
+                    raise ValueError(
+                        f"grasps[{i}]: its point {axis} = {g[k]:g} m is outside the {self.size[0]:g} × "
+                        f"{self.size[1]:g} × {self.size[2]:g} m box (|{axis}| ≤ {half[k]:g} m, the COM at the "
+                        f"centre); put the grasp on the box, or give its size")
 
     def inertia_tensor(self) -> tuple[tuple[float, ...], ...]:
         """The 3×3 inertia about the COM (kg m², object axes) of a spatial object."""
@@ -1060,13 +1084,23 @@ class Scenario(_Spec):
 
     def _faults_allowed(self, n: int) -> None:
         """One fault, on an existing actuated joint, leaving a passive set the theory allows (n_a ≥ n;
-        with squeeze control and a switch, n_e > 0: paper §2.3). A fault after the end of the run
-        has no effect (a shortened run of a fault scenario runs without it)."""
+        with squeeze control and a switch, n_e > 0: paper §2.3), within the scenario: at or before its end
+        (the longer of the task and ``simulation.duration``), and detected by then where the controller
+        switches. A fault after the end of a shortened run has no effect (a shortened run of a fault
+        scenario runs without it)."""
         if not self.faults:
             return
         if len(self.faults) > 1:
             raise ValueError(f"faults: {len(self.faults)} tables; one actuator fault per run is supported")
         f, per_arm = self.faults[0], self.system.joints_per_arm
+        end = max(self.task.duration, self.duration)
+        if f.time > end:
+            raise ValueError(f"faults[0].time: {f.time:g} s is after the end of the scenario ({end:g} s, the longer of "
+                             f"task.duration and simulation.duration); give a time in [0, {end:g}]")
+        if f.switch and f.time + f.detection_delay > end:
+            raise ValueError(f"faults[0].detection_delay: {f.detection_delay:g} s puts the switch at "
+                             f"{f.time + f.detection_delay:g} s, after the end of the scenario ({end:g} s); give a "
+                             f"delay ≤ {end - f.time:g} s, or switch = false for a fault the controller never detects")
         if f.arm > len(per_arm):
             raise ValueError(f"faults[0].arm: {f.arm}, but the system has {len(per_arm)} arms (1-based)")
         if f.joint > per_arm[f.arm - 1]:
@@ -1319,24 +1353,69 @@ def _parse_value(key: str, text: str):
                             f"and within ±{MAX_MAGNITUDE:g} unless the field says otherwise)") from None
 
 
+#: One part of an override key: a field name and any 0-based list indexes, ``arms``, ``arms[1]``,
+#: ``waypoints[2][0]``.
+_KEY_PART = re.compile(r"(?P<name>[A-Za-z_][A-Za-z0-9_]*)(?P<indexes>(?:\[[0-9]+\])*)")
+
+
+def _split_key(item: str, key: str) -> list[tuple[str, list[int]]]:
+    """``system.arms[1].base`` as ``[("system", []), ("arms", [1]), ("base", [])]``; a malformed key refused."""
+    parts = []
+    for text in key.split("."):
+        match = _KEY_PART.fullmatch(text.strip())
+        if match is None:
+            raise ScenarioError(f"--set {item!r}: expected dotted.key=value with 0-based list indexes where a field "
+                                f"is a list, e.g. controller.gamma=3 or system.arms[1].base=[1.1, 0, 0, 0, 0, 180]")
+        parts.append((match["name"], [int(i) for i in re.findall(r"[0-9]+", match["indexes"])]))
+    return parts
+
+
+def _list_element_type(tp):
+    """The entry type of a list field's type (``None``: not a list)."""
+    tp = _unwrap(tp)
+    if typing.get_origin(tp) is list:
+        args = typing.get_args(tp)
+        return _unwrap(args[0]) if args else Any
+    return None
+
+
+def _index_into(key: str, shown: str, node: Any, tp, index: int) -> tuple[Any, Any]:
+    """Entry ``index`` of the list ``node`` (a field of type ``tp``, named ``shown``): the entry and its type.
+    An index on a field that is not a list, or past the list's end, is refused naming the key."""
+    entry_type = _list_element_type(tp)
+    if entry_type is None and not (tp is Any and isinstance(node, list)):
+        raise ScenarioError(f"--set {key}: {shown} is not a list, so [{index}] indexes nothing; drop the index")
+    if not isinstance(node, list) or index >= len(node):
+        size = len(node) if isinstance(node, list) else 0
+        allowed = f"indexes are 0-based, 0..{size - 1}" if size else "there is no entry to index"
+        raise ScenarioError(f"--set {key}: index {index} is out of range: {shown} has {size} "
+                            f"{'entry' if size == 1 else 'entries'} in this scenario ({allowed}); give an index "
+                            f"in range, or set the whole list")
+    return node[index], (Any if entry_type is None else entry_type)
+
+
 def apply_overrides(data: dict, overrides: Sequence[str]) -> dict:
     """Apply dotted ``key=value`` overrides to raw scenario data (a copy is returned).
 
     Keys are checked against the schema as they are applied; an unknown key raises
-    :class:`ScenarioError` listing the keys allowed at that level.
+    :class:`ScenarioError` listing the keys allowed at that level. A list field takes 0-based
+    indexes into the scenario's list: ``system.arms[1].base=[1.2, 0, 0, 0, 0, 180]``,
+    ``faults[0].time=1.0``, ``system.object.grasps[0]=[...]``; an index past the list's end, or on
+    a field that is not a list, is refused naming the key.
     """
     data = copy.deepcopy(data)
     for item in overrides:
         key, sep, text = item.partition("=")
         key = key.strip()
-        parts = key.split(".")
-        if not sep or not key or any(not p for p in parts):
+        if not sep or not key:
             raise ScenarioError(f"--set {item!r}: expected dotted.key=value, e.g. controller.gamma=3")
+        parts = _split_key(item, key)
         value = _parse_value(key, text)
         model: Any = Scenario
-        node = data
-        for depth, part in enumerate(parts):
-            here = ".".join(parts[:depth]) or ""
+        node: Any = data
+        shown = ""
+        for depth, (part, indexes) in enumerate(parts):
+            here = shown
             tags = _union_models(model)
             if tags is not None:  # the controller table: its keys depend on its kind
                 kind = node.get("kind")
@@ -1353,18 +1432,35 @@ def apply_overrides(data: dict, overrides: Sequence[str]) -> dict:
                     f"--set {key}: unknown key {part!r} in {_table_name(here, model)}; "
                     f"allowed keys: {_allowed_keys(model)}"
                 )
+            shown = f"{here}.{part}" if here else part
             last = depth == len(parts) - 1
-            if last:
-                if tags is not None and part == "kind" and node.get("kind") != value:
-                    node.clear()  # another controller kind: start from its defaults
-                node[part] = value
-            else:
+            if not indexes:
+                if last:
+                    if tags is not None and part == "kind" and node.get("kind") != value:
+                        node.clear()  # another controller kind: start from its defaults
+                    node[part] = value
+                    break
                 child = node.get(part)
                 if not isinstance(child, dict):
                     child = {}
                     node[part] = child
-                node = child
-                model = _field_type(model, part)
+                node, model = child, _field_type(model, part)
+                continue
+            container, tp = node.get(part), _field_type(model, part)
+            holder, slot = node, part
+            for index in indexes:
+                entry, tp = _index_into(key, shown, container, tp, index)
+                shown += f"[{index}]"
+                holder, slot, container = container, index, entry
+            if last:
+                holder[slot] = value
+                break
+            if not _is_model(tp):
+                raise ScenarioError(f"--set {key}: {shown} is a value, not a table")
+            if not isinstance(container, dict):
+                container = {}
+                holder[slot] = container
+            node, model = container, tp
     return data
 
 
