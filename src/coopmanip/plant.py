@@ -17,7 +17,20 @@ round-off at every instant. Every arm enters through the arm interface, so this 
 plant serves planar and spatial systems. The
 state is advanced with classical RK4 between control instants (zero-order-hold
 torques; the physical disturbance ``τ_d(t)`` and friction are evaluated at every
-stage).
+stage), in an integer number of substeps per control period.
+
+**The plant's step.** The substeps are decided by one rule (:func:`choose_plant_step`,
+used by every engine: this module's numpy oracle, the spatial chain's path and the
+compiled lane loop of :mod:`coopmanip.kernels`). The stiffest mode of the chain is its
+joint friction at rest: in the Coulomb band (|q̇| ≪ v_s) the friction torque
+``−(b q̇ + c tanh(q̇/v_s))`` has the velocity Jacobian ``−D``, ``D = diag(b + c/v_s)``,
+which damps the object's velocity at the rates ``λ`` of ``M̄⁻¹ B_qᵀ D B_q``
+(:func:`friction_stiffness`; ``M̄ = Bᵀ M B`` the reduced inertia, eq. 7). RK4 is stable
+for ``h λ ≤ 2.785`` (:data:`RK4_STABILITY_LIMIT`); the plant takes the fewest substeps
+``h = dt / N`` with ``h λ_max ≤ 2.785 / 2`` (:data:`STEP_SAFETY`), ``λ_max`` the largest
+over poses along the task, decided once per run (so a campaign's lanes stay in lockstep).
+The constraint adds no stiffness of its own: the loop closure is exact (inverse
+kinematics), not stabilised by a spring. ``substeps = N`` overrides the rule.
 
 For a spatial object held by six-joint URDF arms the plant evaluates the chain through
 :class:`~coopmanip.model.spatial_chain.SpatialChain` (Pinocchio per arm, the cooperative
@@ -29,7 +42,8 @@ are its oracle (``tests/test_spatial_compiled.py``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -39,7 +53,9 @@ from coopmanip.model.spatial_chain import SpatialChain, has_spatial_chain
 from coopmanip.model.system import CooperativeSystem, chain_terms, joint_state
 
 __all__ = ["SimulationError", "ActuatorFault", "first_control_step", "NEVER", "PlantState", "Accelerations",
-           "constrained_dynamics", "actuator_torque", "Plant", "WindowedSineDisturbance"]
+           "constrained_dynamics", "actuator_torque", "Plant", "WindowedSineDisturbance", "PlantStep",
+           "friction_stiffness", "choose_plant_step", "substeps_for", "check_substeps", "RK4_STABILITY_LIMIT",
+           "STEP_SAFETY", "MAX_SUBSTEPS", "task_poses"]
 
 
 class SimulationError(RuntimeError):
@@ -187,6 +203,129 @@ class ActuatorFault:
         return tau
 
 
+#: RK4's stability interval on the negative real axis: ``|R(z)| ≤ 1`` for ``−2.7853 ≤ z ≤ 0``,
+#: ``R(z) = 1 + z + z²/2 + z³/6 + z⁴/24`` (the real root of ``R(z) = 1``, ``z ≠ 0``).
+RK4_STABILITY_LIMIT = 2.785293563
+#: The safety factor of the plant's step against :data:`RK4_STABILITY_LIMIT`: ``h λ_max ≤ 2.785 / 2``.
+#: At ``h λ = 1.39`` RK4 damps the stiffest mode by 0.28 per step (exactly: 0.25), so the friction
+#: band relaxes as it should instead of ringing; the bundled spatial runs' indexes then change by
+#: less than 1e-5 relative when the step is halved (``tests/test_convergence.py``).
+STEP_SAFETY = 2.0
+#: The most RK4 substeps per control period: beyond it a run would take hours (the spatial plant's
+#: substep costs ≈ 0.15 ms: 256 substeps over a 5 s run at 1 ms are ≈ 3 min).
+MAX_SUBSTEPS = 256
+#: Poses along the task at which :func:`choose_plant_step` evaluates the stiffness (evenly in time).
+STIFFNESS_POSES = 11
+
+
+def check_substeps(substeps, field: str | None = "substeps") -> int | str:
+    """``substeps`` as the plant takes it: ``"auto"`` or an integer 1 … :data:`MAX_SUBSTEPS`;
+    ``ValueError`` naming ``field`` otherwise (``None``: the message without it, for a schema that names it)."""
+    if isinstance(substeps, str) and substeps == "auto":
+        return substeps
+    if isinstance(substeps, (int, np.integer)) and not isinstance(substeps, bool) and 1 <= substeps <= MAX_SUBSTEPS:
+        return int(substeps)
+    what = (f"must be \"auto\" or a whole number of RK4 substeps per control period, 1 … {MAX_SUBSTEPS}, "
+            f"got {substeps!r}")
+    raise ValueError(what if field is None else f"{field}: {what}")
+
+
+def friction_stiffness(system: CooperativeSystem, x_o, q=None) -> tuple[float, np.ndarray]:
+    """``(λ_max, q)``: the fastest rate (s⁻¹) at which joint friction damps the object's velocity at
+    pose ``x_o``, and the joints holding it (``q`` seeds their inverse kinematics).
+
+    ``λ_max`` is the largest eigenvalue of ``M̄⁻¹ B_qᵀ D B_q`` (module docstring): ``D = diag(b_j + c_j/v_s)``
+    the friction's velocity Jacobian where it is steepest (``|q̇| ≪ v_s``), ``B_q`` the joint rows of
+    ``B`` (``q̇ = B_q ẋ_o``, eq. 1) and ``M̄ = Bᵀ M B`` (eq. 7), solved through the Cholesky factor of ``M̄``.
+    Passive joints count (their friction acts); the Coriolis terms' velocity dependence and the
+    position modes (gravity, slow) do not.
+
+    One arm with a frictionless joint and a point mass gives ``(b + c/v_s)/m_eff``: tested in
+    ``tests/test_convergence.py`` against a single joint's closed form.
+    """
+    n = system.n
+    x_o = np.asarray(x_o, dtype=float)
+    q, dq = joint_state(system, x_o, np.zeros(n), q_near=q)
+    terms = chain_terms(system, x_o, np.zeros(n), q, dq)
+    B_q = terms.B[n:]
+    d = np.concatenate([np.asarray(a.viscous, float) + np.asarray(a.coulomb, float) / a.coulomb_velocity
+                        for a in system.arms])
+    M_bar = terms.B.T @ terms.M @ terms.B
+    L = np.linalg.cholesky(M_bar)
+    S = np.linalg.solve(L, np.linalg.solve(L, (B_q.T * d) @ B_q).T)  # L⁻¹ K L⁻ᵀ (K symmetric)
+    return float(np.linalg.eigvalsh(0.5 * (S + S.T))[-1]), q
+
+
+def substeps_for(stiffness: float, dt: float) -> int:
+    """The fewest RK4 substeps ``N`` of ``dt`` with ``(dt/N) λ ≤`` :data:`RK4_STABILITY_LIMIT` / :data:`STEP_SAFETY`."""
+    return max(1, math.ceil(dt * stiffness * STEP_SAFETY / RK4_STABILITY_LIMIT - 1e-12))
+
+
+@dataclass(frozen=True)
+class PlantStep:
+    """How the plant integrates one control period ``dt``: ``substeps`` RK4 steps of ``step = dt / substeps``.
+
+    ``rule`` is ``"auto"`` (the friction-stiffness rule, module docstring) or ``"fixed"`` (``substeps`` given);
+    ``stiffness`` the largest friction rate ``λ_max`` (s⁻¹) over the poses it was decided on, so
+    ``step · stiffness`` is the stiffest mode's ``h λ`` (RK4 is stable up to 2.785).
+    """
+
+    substeps: int
+    step: float
+    rule: str
+    stiffness: float
+
+    def to_dict(self) -> dict:
+        """summary.json's record of the step (``plant_step`` s, ``plant_substeps``, the rule)."""
+        return {
+            "plant_step": self.step,
+            "plant_substeps": self.substeps,
+            "plant_step_rule": {
+                "rule": self.rule,
+                "stiffness_per_s": self.stiffness,
+                "h_times_stiffness": self.step * self.stiffness,
+                "auto_bound": RK4_STABILITY_LIMIT / STEP_SAFETY,
+                "description": ("fewest RK4 substeps per control period with h·λ_max ≤ 2.785/2, λ_max the "
+                                "largest eigenvalue of M̄⁻¹ B_qᵀ diag(b + c/v_s) B_q along the task"
+                                if self.rule == "auto" else "simulation.plant_substeps as given"),
+            },
+        }
+
+
+def choose_plant_step(system: CooperativeSystem, dt: float, poses, substeps: int | str = "auto") -> PlantStep:
+    """The plant's step over a control period ``dt``: the one rule every engine uses (module docstring).
+
+    ``poses`` are object poses along the task (the joints of each seed the next one's inverse
+    kinematics); ``λ_max`` is the largest :func:`friction_stiffness` over them. ``substeps`` an integer:
+    taken as given (the stiffness still recorded). :class:`SimulationError` if the rule needs more than
+    :data:`MAX_SUBSTEPS` substeps or a pose is out of reach.
+    """
+    substeps = check_substeps(substeps)
+    stiffness, q = 0.0, None
+    for x_o in np.atleast_2d(np.asarray(poses, dtype=float)):
+        try:
+            lam, q = friction_stiffness(system, x_o, q)
+        except KinematicsError as err:
+            raise SimulationError(f"plant step: the stiffness along the task: {err}") from None
+        stiffness = max(stiffness, lam)
+    if substeps == "auto":
+        substeps, rule = substeps_for(stiffness, dt), "auto"
+        if substeps > MAX_SUBSTEPS:
+            raise SimulationError(
+                f"simulation.dt: the plant's friction stiffness λ_max = {stiffness:.4g} s⁻¹ needs {substeps} RK4 "
+                f"substeps per control period of {dt:g} s, more than the {MAX_SUBSTEPS} a plant takes "
+                f"(simulation.plant_substeps); shorten simulation.dt or widen the Coulomb band (coulomb_velocity)")
+    else:
+        rule = "fixed"
+    return PlantStep(substeps, dt / substeps, rule, stiffness)
+
+
+def task_poses(task, duration: float) -> np.ndarray:
+    """The task's reference poses at :data:`STIFFNESS_POSES` instants evenly over ``[0, duration]``: where
+    :func:`choose_plant_step` evaluates the stiffness for a run of ``duration`` s."""
+    return np.asarray(task.sample(float(duration), STIFFNESS_POSES), dtype=float)
+
+
 class _Held:
     """A plant's derived data kept with a :class:`PlantState` (its ``evaluation``)."""
 
@@ -202,17 +341,20 @@ class Plant:
 
     ``disturbance(t) -> τ_d`` (n_q) is added to the joint torques, passive joints
     included (a :class:`WindowedSineDisturbance` for the compiled engine). ``substeps``
-    RK4 steps are taken per control period.
+    RK4 steps are taken per control period: ``"auto"`` (default) by :func:`choose_plant_step`'s
+    rule, which :func:`coopmanip.simulation.simulate` applies once along the task
+    (:meth:`resolved`); a plant stepped directly with ``"auto"`` decides at the state it steps from.
     """
 
     system: CooperativeSystem
     disturbance: WindowedSineDisturbance | Callable[[float], np.ndarray] | None = None
-    substeps: int = 1
+    substeps: int | str = "auto"
     max_speed: float = 50.0  # rad/s or m/s; beyond this the run has diverged
     fault: ActuatorFault | None = None  # an actuator that stops delivering torque (SPEC §7)
     _chain: SpatialChain | None = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "substeps", check_substeps(self.substeps))
         if self.fault is not None and not self.fault.joint < self.system.n_q:
             raise ValueError(f"fault.joint: {self.fault.joint} is not a joint of this system (0 … "
                              f"{self.system.n_q - 1})")
@@ -227,6 +369,21 @@ class Plant:
         for k, v in state.items():
             object.__setattr__(self, k, v)
         self.__post_init__()
+
+    def plant_step(self, dt: float, poses) -> PlantStep:
+        """This plant's step over a control period ``dt`` along ``poses`` (:func:`choose_plant_step`)."""
+        return choose_plant_step(self.system, dt, poses, self.substeps)
+
+    def resolved(self, dt: float, poses) -> tuple["Plant", PlantStep]:
+        """``(plant, step)``: this plant with the substeps :meth:`plant_step` decides (itself if it has them)."""
+        step = self.plant_step(dt, poses)
+        return (self if step.substeps == self.substeps else replace(self, substeps=step.substeps)), step
+
+    def _substeps(self, state: PlantState, dt: float) -> int:
+        """The substeps of a step of ``dt`` from ``state``: the plant's, or ``"auto"``'s at the state's pose."""
+        if self.substeps != "auto":
+            return self.substeps
+        return choose_plant_step(self.system, dt, state.x_o[None]).substeps
 
     def applied_torque(self, tau, k: int, dt: float) -> np.ndarray:
         """What the actuators deliver at control step ``k`` (``dt`` apart) when ``tau`` is commanded."""
@@ -307,11 +464,11 @@ class Plant:
         (``q̇ = B ẋ_o``, ``q̈ = B ẍ_o + c``; error O(δt³), δt = h/2); stage 3 from stage 2 and the
         step's end from stage 4, ``q_b + B_b Δx_o``, their poses being O(h²) and O(h³) apart.
         """
-        chain = self._chain
-        h = dt / self.substeps
+        chain, substeps = self._chain, self._substeps(state, dt)
+        h = dt / substeps
         t, q, dq, J = state.t, state.q, state.dq, None
         rk = chain.rk4_start(state.x_o, state.dx_o)
-        for k in range(self.substeps):
+        for k in range(substeps):
             if k:
                 a1 = chain.accelerations(chain.evaluate(rk[0], rk[1], q, dq, J), tau + self.tau_d(t))
             else:
@@ -347,14 +504,15 @@ class Plant:
         return PlantState(t, x, v, q, dq, _Held(chain, J))
 
     def step(self, state: PlantState, tau, dt: float) -> PlantState:
-        """Advance by ``dt`` with the torque ``tau`` held (zero-order hold), RK4."""
+        """Advance by ``dt`` with the torque ``tau`` held (zero-order hold), RK4 in :attr:`substeps` substeps."""
         tau = np.asarray(tau, dtype=float)
         if self._chain is not None:
             return self._step_spatial(state, actuator_torque(self.system, tau), dt)
         t, x, v, q = state.t, state.x_o, state.dx_o, state.q
-        h = dt / self.substeps
+        substeps = self._substeps(state, dt)
+        h = dt / substeps
         joints = (state.q, state.dq)  # the state's joints hold its object pose: no IK at the first stage
-        for _ in range(self.substeps):
+        for _ in range(substeps):
             a1, q = self._rate(t, x, v, q, tau, joints)
             joints = None
             a2, _ = self._rate(t + h / 2, x + h / 2 * v, v + h / 2 * a1, q, tau)

@@ -38,7 +38,7 @@ from coopmanip.controllers.cooperative import CooperativeController, Measurement
 from coopmanip.controllers.faults import ControllerSwitch
 from coopmanip.forces import split_wrench
 from coopmanip.model.system import is_analytic_planar
-from coopmanip.plant import Plant, SimulationError
+from coopmanip.plant import Plant, SimulationError, task_poses
 
 __all__ = ["SensorNoise", "SensorModel", "SensorState", "Trajectory", "simulate", "SimulationError", "quantize",
            "low_pass_alpha", "low_pass_response", "velocity_response", "measure", "measured_arrays",
@@ -221,7 +221,8 @@ def simulate(
     compiled chain algebra of :mod:`coopmanip.model.spatial_chain` (tested against the
     numpy modules). Both engines give the same trajectory to round-off for the same seed.
     ``sensors`` is the noise, ``sensor_model`` the encoder resolution and filters (module
-    docstring). Raises :class:`SimulationError` (naming the time) if the run diverges.
+    docstring). A plant with ``substeps="auto"`` takes the substeps
+    :func:`coopmanip.plant.choose_plant_step` decides along the task (both engines alike). Raises :class:`SimulationError` (naming the time) if the run diverges.
 
     An actuator fault is the plant's (``plant.fault``); ``switch`` is the controller's response
     to it (SPEC §7: from the switch instant the ``switch.after`` law acts, the squeeze
@@ -230,6 +231,8 @@ def simulate(
     dt = controller.dt
     system = plant.system
     steps = control_steps(duration, dt, n=system.n, n_q=system.n_q, m=system.m)
+    if plant.substeps == "auto":  # the plant's step decided once, along the task (coopmanip.plant.choose_plant_step)
+        plant, _ = plant.resolved(dt, task_poses(controller.task, duration))
     if engine is None:
         engine = choose_engine(system, controller)
     if engine == "compiled":

@@ -235,6 +235,7 @@ def campaign_inputs(scenario) -> CampaignInputs:
         detection_delay=scenario.faults[0].detection_delay if scenario.faults else 0.0,
         switch=scenario.faults[0].switch if scenario.faults else True,
         sensor_model=build_sensor_model(scenario), measured_indexes=s.indexes_from == "measured",
+        substeps=experiment.plant.substeps,  # decided once by the build, the same in every lane
     )
 
 

@@ -42,7 +42,7 @@ from coopmanip.model.arm import Arm, KinematicsError
 from coopmanip.model.objects import SpatialObject
 from coopmanip.model.system import CooperativeSystem, RigidObject, SystemError_, joint_state
 from coopmanip.model.uarm2 import uarm2_system
-from coopmanip.plant import ActuatorFault, Plant, WindowedSineDisturbance
+from coopmanip.plant import ActuatorFault, Plant, PlantStep, WindowedSineDisturbance, task_poses
 from coopmanip.presets import paper_disturbance
 from coopmanip.simulation import SensorModel, choose_engine
 from coopmanip.task import QuinticTask, Task, WaypointTask
@@ -459,6 +459,7 @@ class Experiment:
     synthesis: SynthesisRecord
     controller: CooperativeController
     switch: ControllerSwitch | None = None  # the controller's response to an actuator fault (SPEC §7)
+    plant_step: PlantStep | None = None  # how the plant integrates a control period (coopmanip.plant.choose_plant_step)
 
     @property
     def engine(self) -> str:
@@ -476,8 +477,11 @@ def build_experiment(scenario: Scenario, *, cache_dir: Path | None = None) -> Ex
     truth = plant_system(scenario, d.nominal)
     controller = build_controller(scenario, d.nominal, d.task, d.synthesis)
     fault, switch = build_fault(scenario, controller)
-    plant = Plant(truth, disturbance=build_disturbance(scenario, truth), fault=fault)
-    return Experiment(scenario, d.nominal, truth, plant, d.task, d.path_check, d.synthesis, controller, switch)
+    plant = Plant(truth, disturbance=build_disturbance(scenario, truth), fault=fault,
+                  substeps=scenario.simulation.plant_substeps)
+    plant, plant_step = plant.resolved(controller.dt, task_poses(d.task, scenario.duration))  # once, along the task
+    return Experiment(scenario, d.nominal, truth, plant, d.task, d.path_check, d.synthesis, controller, switch,
+                      plant_step)
 
 
 def build_fault(scenario: Scenario, controller: CooperativeController) -> tuple[ActuatorFault | None,

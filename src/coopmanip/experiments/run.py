@@ -24,6 +24,7 @@ from coopmanip.experiments.indexes import Indexes, performance_indexes
 from coopmanip.experiments.scenario import Scenario
 from coopmanip.experiments.synthesis import SynthesisRecord
 from coopmanip.model.system import CooperativeSystem
+from coopmanip.plant import PlantStep
 from coopmanip.simulation import SensorNoise, Trajectory, measured_arrays, simulate
 
 __all__ = ["RunResult", "run_scenario", "run_experiment", "lpv_validity", "software_versions"]
@@ -96,6 +97,7 @@ class RunResult:
     elapsed_s: float
     engine: str = "compiled"  # the simulation engine that ran it (coopmanip.simulation.simulate)
     fault: dict | None = None  # an actuator fault's event and transient (coopmanip.experiments.faults)
+    plant_step: PlantStep | None = None  # the plant's RK4 substeps per control period and their rule
 
     @property
     def arrays(self) -> dict[str, np.ndarray]:
@@ -120,7 +122,7 @@ def run_experiment(experiment: Experiment, *, progress: Callable[[float], None] 
         scenario=sc, nominal=experiment.nominal, truth=experiment.truth, trajectory=traj,
         synthesis=experiment.synthesis, path_check=experiment.path_check, indexes=indexes, validity=validity,
         versions=software_versions(), elapsed_s=time.perf_counter() - start, engine=experiment.engine,
-        fault=fault_summary(sc, arrays),
+        fault=fault_summary(sc, arrays), plant_step=experiment.plant_step,
     )
 
 

@@ -61,7 +61,9 @@ Sections (defaults in brackets):
 * ``[squeeze]``: integral squeeze law (eqs. 13–16): ``enabled`` [true], ``gain``
   [0.9] and ``desired`` [0], one value or one per controlled component.
 * ``[simulation]``: ``dt`` [0.001 s], ``duration`` [task duration], ``t_r`` [task
-  duration, clipped to the simulated duration]: the horizon of the indexes.
+  duration, clipped to the simulated duration]: the horizon of the indexes;
+  ``plant_substeps`` ["auto"]: the plant's RK4 substeps per control period, "auto" by the
+  friction-stiffness rule of :func:`coopmanip.plant.choose_plant_step`, or 1 … 256.
 * ``[[faults]]`` (SPEC §7, :class:`FaultSpec`): an actuator failure during the run:
   ``time`` (s), ``arm``, ``joint`` (1-based), ``detection_delay`` [0.02 s], ``switch``
   [true]: the controller switches to the underactuated law when it detects the fault.
@@ -885,11 +887,20 @@ class SqueezeSpec(_Spec):
 
 
 class SimulationSpec(_Spec):
-    """Sampling period, simulated duration and index horizon (defaults: the task's)."""
+    """Sampling period, simulated duration, index horizon (defaults: the task's) and the plant's RK4
+    substeps per period (``"auto"``: :func:`coopmanip.plant.choose_plant_step`'s rule)."""
 
     dt: float = Field(0.001, gt=0, le=0.1)
     duration: float | None = Field(None, gt=0)
     t_r: float | None = Field(None, gt=0)
+    plant_substeps: Any = "auto"
+
+    @field_validator("plant_substeps", mode="before")
+    @classmethod
+    def _substeps(cls, value):
+        from coopmanip.plant import check_substeps
+
+        return check_substeps(value, field=None)
 
 
 def _spatial(data: Any) -> bool:

@@ -173,6 +173,7 @@ def summary_dict(result) -> dict:
         "versions": result.versions,
         "simulation_wall_s": result.elapsed_s,
         "engine": result.engine,
+        **(result.plant_step.to_dict() if result.plant_step is not None else {}),
         "resolved_scenario": resolved,
     })
 
