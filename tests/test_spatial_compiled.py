@@ -170,12 +170,14 @@ def numpy_rk4(system, disturbance, x, v, q, tau, t, h):
     return x, v, q, dq
 
 
-def test_plant_steps_are_numpy_rk4(two):
-    """100 steps at 1 ms under a constant torque and a disturbance (the box travels ≈ 10 cm): state and
-    joints equal to the numpy RK4's to round-off; the outputs equal constrained_dynamics'."""
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_plant_steps_are_numpy_rk4(two, substeps):
+    """100 steps at 1 ms, each in ``substeps`` RK4 substeps, under a constant torque and a disturbance (the
+    box travels ≈ 10 cm): state and joints equal to the numpy RK4's to round-off; the outputs equal
+    constrained_dynamics'."""
     dist = WindowedSineDisturbance(amplitude=tuple(np.linspace(1, 3, 12)), frequency=tuple(np.arange(12) + 5.0),
                                    center=0.05, width=0.01)
-    plant = Plant(two, disturbance=dist)
+    plant = Plant(two, disturbance=dist, substeps=substeps)
     assert plant._chain is not None and has_spatial_chain(two)
     state = plant.initial_state(X0, [0.02, -0.01, 0.01, 0.1, 0.0, -0.1])
     tau = np.linspace(-3, 3, 12) + 20.0 * np.sin(np.arange(12))
@@ -184,7 +186,8 @@ def test_plant_steps_are_numpy_rk4(two):
         out = plant.outputs(state, tau)
         ref = constrained_dynamics(two, state.x_o, state.dx_o, state.q, state.dq, tau + dist(state.t))
         np.testing.assert_allclose(out.h, ref.h, atol=1e-11 * (1 + np.abs(ref.h).max()))
-        x, v, q, dq = numpy_rk4(two, dist, x, v, q, tau, state.t, 1e-3)
+        for sub in range(substeps):
+            x, v, q, dq = numpy_rk4(two, dist, x, v, q, tau, state.t + sub * 1e-3 / substeps, 1e-3 / substeps)
         state = plant.step(state, tau, 1e-3)
     assert np.abs(state.x_o - X0).max() > 0.05
     for got, want in ((state.x_o, x), (state.dx_o, v), (state.q, q), (state.dq, dq)):
@@ -194,7 +197,7 @@ def test_plant_steps_are_numpy_rk4(two):
 def test_substeps_and_an_evaluation_kept_by_another_plant(two):
     """Two substeps equal two steps of half the period; a state made by one plant (the nominal model) and
     stepped by another (the true one) uses the second plant's own terms."""
-    plant = Plant(two)
+    plant = Plant(two, substeps=1)
     state = plant.initial_state(X0, [0.02, -0.01, 0.01, 0.1, 0.0, -0.1])
     tau = np.linspace(-3, 3, 12)
     two_sub = Plant(two, substeps=2).step(state, tau, 2e-3)
