@@ -57,6 +57,26 @@ def test_compiled_equals_reference_uarm2(under, law):
         assert np.all(fast.tau[:, 0] == 0.0), "passive joint must receive exactly zero torque"
 
 
+@pytest.mark.parametrize("under", [False, True], ids=["full", "under"])
+def test_compiled_equals_reference_with_substeps(under):
+    """A stiffer Coulomb band (0.3 N m at v_s = 0.01 rad/s: λ_max ≈ 4000 s⁻¹) makes the plant's rule take
+    several RK4 substeps per period: both engines take the same count ("auto", decided once by
+    simulate) and agree to round-off."""
+    from coopmanip.plant import choose_plant_step, task_poses
+
+    truth = uarm2_system(underactuated=under, viscous=(0.05,) * 3, coulomb=(0.3,) * 3)
+    ctl = CooperativeController(uarm2_system(underactuated=under), paper_task(), _game_law(), SqueezeLaw(0.9, 0.0),
+                                1e-3)
+    assert choose_plant_step(truth, 1e-3, task_poses(ctl.task, 0.05)).substeps == 3
+    plant = Plant(truth, disturbance=paper_disturbance())
+    fast = simulate(plant, ctl, 0.05, sensors=NOISE, seed=3)
+    ref = simulate(plant, ctl, 0.05, sensors=NOISE, seed=3, engine="reference")
+    for key, value in ref.arrays().items():
+        _assert_same(fast.arrays()[key], value, key)
+    one = simulate(Plant(truth, disturbance=paper_disturbance(), substeps=1), ctl, 0.05, sensors=NOISE, seed=3)
+    assert np.abs(one.dq - fast.dq).max() > 1e-6  # the substeps reached the compiled plant
+
+
 def test_compiled_equals_reference_three_arms(three_arm_under):
     """m = 3 with two passive joints: the kernels are generic in the number of arms."""
     from tests.conftest import THREE_ARM_POSE
@@ -88,7 +108,7 @@ def test_compiled_controller_step_equals_reference(under):
 def test_blocks_equal_single_runs_bit_for_bit():
     """A campaign block (several plants, seeds and disturbances as lanes) records exactly the
     trajectories of the single runs of the same samples: lanes never interact and execute the
-    same instructions, whatever the block size."""
+    same instructions, whatever the block size (here two RK4 substeps per period, in every lane)."""
     nominal = uarm2_system(underactuated=True)
     ctl = CooperativeController(nominal, paper_task(), _game_law(), SqueezeLaw(0.9, 0.0), 1e-3)
     truths = [uarm2_system(underactuated=True, viscous=(v,) * 3, coulomb=(c,) * 3)
@@ -97,7 +117,7 @@ def test_blocks_equal_single_runs_bit_for_bit():
     seeds = [3, 4, 5]
     steps, dt = 200, 1e-3
     x0 = np.asarray(paper_task().reference(0.0)[0])
-    hz = make_horizon(dt=dt, steps=steps, r_steps=steps, substeps=1, max_speed=50.0, rho_bound=np.ones(3),
+    hz = make_horizon(dt=dt, steps=steps, r_steps=steps, substeps=2, max_speed=50.0, rho_bound=np.ones(3),
                       rate_bound=np.ones(3), x0=x0, q0=joint_state(nominal, x0))
     B, N = len(truths), steps + 1
     rec = Recording(*(np.zeros((N, 3, B)) for _ in range(2)), *(np.zeros((N, 6, B)) for _ in range(7)),
@@ -110,7 +130,8 @@ def test_blocks_equal_single_runs_bit_for_bit():
               no_recovery(ctl.pack()))
     assert np.all(out.status == 0)
     for b in range(B):
-        traj = simulate(Plant(truths[b], disturbance=dists[b]), ctl, steps * dt, sensors=NOISE, seed=seeds[b])
+        traj = simulate(Plant(truths[b], disturbance=dists[b], substeps=2), ctl, steps * dt, sensors=NOISE,
+                        seed=seeds[b])
         for name in ("x_o", "dx_o", "q", "dq", "tau", "tau_applied", "tau_d", "h_oS", "lam"):
             np.testing.assert_array_equal(getattr(rec, name)[..., b], getattr(traj, name), err_msg=name)
         np.testing.assert_array_equal(rec.h[..., b].reshape(N, 2, 3), traj.h)

@@ -291,7 +291,7 @@ def test_rk4_converges_with_order_four(uarm_full):
 
 
 def test_substeps_equal_smaller_steps(uarm_full):
-    plant1, plant2 = Plant(uarm_full), Plant(uarm_full, substeps=2)
+    plant1, plant2 = Plant(uarm_full, substeps=1), Plant(uarm_full, substeps=2)
     tau = np.array([0.05, -0.02, 0.01, 0.03, -0.01, 0.02])
     s1 = plant1.initial_state([0.20, 0.35, 0.0], [0.05, 0.0, 0.2])
     s2 = s1
