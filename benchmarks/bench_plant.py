@@ -2,9 +2,12 @@
 
 Prints µs per control step for the compiled engine (the default) beside the numpy
 reference engine (the baseline, timed on a shorter horizon), the share of a step
-spent in the plant, and the scaling with the number of arms.
+spent in the plant, the scaling with the number of arms, and the cost of the plant's
+step rule: bundled scenarios at one RK4 substep per control period (the plant before
+the rule) against the substeps the rule chooses ("auto"), interleaved in the same run.
 
-    python benchmarks/bench_plant.py
+    python benchmarks/bench_plant.py                # everything
+    python benchmarks/bench_plant.py plant-step     # the plant-step table only
 """
 
 from __future__ import annotations
@@ -173,5 +176,41 @@ def controller_table() -> None:
                   f"{python_call_cost(ctl, x0):>16.1f}{numpy_us:>10.0f}")
 
 
+def plant_step_table(repeat: int = 3) -> None:
+    """µs per control step of bundled scenarios at 1 substep and at the rule's ("auto"), best of ``repeat``
+    interleaved runs (the machine's load affects both alike); the spatial case over 1 s of its task."""
+    import dataclasses
+
+    from coopmanip.experiments.build import build_experiment
+    from coopmanip.experiments.scenario import load_scenario
+
+    print("\nPlant step rule: µs per control step at 1 RK4 substep (before) and at the rule's (auto), best of "
+          f"{repeat} interleaved")
+    print(f"{'scenario':<18}{'engine':<11}{'run (s)':>8}{'λ_max (1/s)':>13}{'substeps':>9}{'before µs':>11}"
+          f"{'auto µs':>10}{'ratio':>7}")
+    for name, duration in (("uarm2-full-game", 5.0), ("uarm2-under-game", 5.0), ("ur5e-full-game", 1.0)):
+        experiment = build_experiment(load_scenario(name, [f"simulation.duration={duration}"]))
+        step, steps = experiment.plant_step, round(duration / experiment.controller.dt)
+        plants = {"before": dataclasses.replace(experiment.plant, substeps=1), "auto": experiment.plant}
+        for plant in plants.values():  # compile / warm up
+            simulate(plant, experiment.controller, 0.01, engine=experiment.engine)
+        best = {k: np.inf for k in plants}
+        for _ in range(repeat):
+            for k, plant in plants.items():
+                t0 = time.perf_counter()
+                simulate(plant, experiment.controller, duration, engine=experiment.engine)
+                best[k] = min(best[k], time.perf_counter() - t0)
+        us = {k: v / steps * 1e6 for k, v in best.items()}
+        print(f"{name:<18}{experiment.engine:<11}{duration:>8.1f}{step.stiffness:>13.0f}{step.substeps:>9}"
+              f"{us['before']:>11.1f}{us['auto']:>10.1f}{us['auto'] / us['before']:>7.2f}")
+
+
 if __name__ == "__main__":
-    main()
+    import sys
+
+    if sys.argv[1:] == ["plant-step"]:
+        print(machine())
+        plant_step_table()
+    else:
+        main()
+        plant_step_table()

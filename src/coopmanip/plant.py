@@ -240,8 +240,9 @@ def friction_stiffness(system: CooperativeSystem, x_o, q=None) -> tuple[float, n
     Passive joints count (their friction acts); the Coriolis terms' velocity dependence and the
     position modes (gravity, slow) do not.
 
-    One arm with a frictionless joint and a point mass gives ``(b + c/v_s)/m_eff``: tested in
-    ``tests/test_convergence.py`` against a single joint's closed form.
+    Tested against the plant's own ``∂ẍ_o/∂ẋ_o`` at rest (numerical, through :func:`constrained_dynamics`)
+    and, with friction at one joint only (``K`` of rank one), the closed form ``d bᵀ M̄⁻¹ b``
+    (``tests/test_convergence.py``).
     """
     n = system.n
     x_o = np.asarray(x_o, dtype=float)
