@@ -194,3 +194,16 @@ def test_scenario_override_and_the_summary_record(tmp_path):
     assert rule["rule"] == "auto" and math.isclose(rule["h_times_stiffness"], 1e-3 * rule["stiffness_per_s"])
     assert rule["stiffness_per_s"] > 0
     assert not np.array_equal(fixed.trajectory.x_o, auto_run.trajectory.x_o)  # the override reached the plant
+
+
+def test_a_campaign_takes_the_builds_count_in_every_lane():
+    """The batched lanes and the per-sample replays share one count, the build's (decided once on the
+    base truth); a stiffer Coulomb level (0.3 N m: λ_max ≈ 4100 s⁻¹) makes it 3."""
+    from coopmanip.campaign.runner import campaign_inputs
+
+    sc = load_scenario("uarm2-full-game", ["simulation.duration=0.05", "plant.coulomb=0.3"])
+    step = build_experiment(sc).plant_step
+    assert step.substeps == 3 and step.rule == "auto"
+    assert campaign_inputs(sc).substeps == 3
+    fixed = load_scenario("uarm2-full-game", ["simulation.duration=0.05", "simulation.plant_substeps=2"])
+    assert campaign_inputs(fixed).substeps == 2
