@@ -289,8 +289,9 @@ def test_closed_loop_is_the_numpy_closed_loop():
     """simulate(engine="reference") of the spatial example (computed torque, squeeze law, friction and a
     parameter error in the plant), 0.2 s, against the same run with the plant and the controller on the
     numpy path (their compiled chain switched off): the same trajectory to round-off (measured ≲ 1e-16 m
-    and ≲ 1e-13 N m over 2.5 s). The Coulomb band is v_s = 0.2 rad/s here: with the URDF default 0.01,
-    1 ms steps do not resolve it, and the loop then amplifies round-off itself (a 1e-15 relative change
+    and ≲ 1e-13 N m over 2.5 s). The Coulomb band is v_s = 0.2 rad/s here (the plant's step rule takes
+    one RK4 step per 1 ms period for it): with the URDF default 0.01, single 1 ms steps do not resolve
+    it (the rule takes 5 substeps there), and the loop then amplifies round-off itself (a 1e-15 relative change
     of the Coulomb coefficient moves the box by ≈ 3 mm over 2.5 s, in either path), so no two
     implementations agree beyond the first tens of milliseconds there."""
     from coopmanip.controllers.cooperative import CooperativeController, SqueezeLaw
