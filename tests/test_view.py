@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from coopmanip.cli import main
+from coopmanip.files import OUTPUT_RECORD, foreign_entry
 from coopmanip.forces import object_wrenches, split_wrench
 from coopmanip.io.results import load_run, write_run
 from coopmanip.io.view import VIEW_FILE, grasp_force_parts, view_html, view_scene, write_view
@@ -358,7 +359,9 @@ def test_view_command_writes_run_view_html(planar_run, tmp_path, capsys):
     assert f"wrote {run / VIEW_FILE}" in out and "frames" in out
     html = (run / VIEW_FILE).read_text(encoding="utf-8")
     assert html.startswith("<!DOCTYPE html>") and "Copyright 2010-2024 Three.js Authors" in html
-    assert sorted(p.name for p in run.iterdir()) == ["model.json", "summary.json", "trajectory.npz", VIEW_FILE]
+    assert sorted(p.name for p in run.iterdir()) == [OUTPUT_RECORD, "model.json", "summary.json", "trajectory.npz",
+                                                     VIEW_FILE]
+    assert foreign_entry(run) is None  # the page is listed in the run's record: run --force may still replace it
     assert main(["view", str(run), "--out", str(tmp_path / "a" / "b.html")]) == 0  # parents created
     assert (tmp_path / "a" / "b.html").read_text(encoding="utf-8") == html
 
@@ -414,7 +417,8 @@ def test_a_tampered_run_is_refused_with_one_line(planar_run, tmp_path, capsys, h
              "a link too many": "plant.arms", "grasps of two numbers": "plant.object.grasps",
              "passive flags of numbers": "plant.arms[1].passive", "negative mass": "plant.object.mass"}[how]
     _refused(capsys, ["view", str(run)], field)
-    assert not (run / VIEW_FILE).exists() and not [p for p in run.iterdir() if p.name.startswith(".")]
+    assert not (run / VIEW_FILE).exists() and not [p for p in run.iterdir()
+                                                   if p.name.startswith(".") and p.name != OUTPUT_RECORD]
 
 
 @pytest.mark.parametrize("how", ["urdf", "joints", "tip_frame"])
@@ -448,7 +452,7 @@ def test_an_output_that_cannot_be_written_is_refused(planar_run, tmp_path, capsy
         locked.mkdir(mode=0o555)
         _refused(capsys, ["view", str(run), "--out", str(locked / "view.html")], "cannot be written")
         assert list(locked.iterdir()) == []
-    assert sorted(p.name for p in run.iterdir()) == ["model.json", "summary.json", "trajectory.npz"]
+    assert sorted(p.name for p in run.iterdir()) == [OUTPUT_RECORD, "model.json", "summary.json", "trajectory.npz"]
 
 
 def test_a_failed_write_keeps_the_old_page(planar_run, tmp_path, monkeypatch, capsys):
@@ -463,4 +467,5 @@ def test_a_failed_write_keeps_the_old_page(planar_run, tmp_path, monkeypatch, ca
     monkeypatch.setattr(os, "fsync", broken)
     _refused(capsys, ["view", str(run)], "No space left on device")
     assert (run / VIEW_FILE).read_bytes() == before
-    assert sorted(p.name for p in run.iterdir()) == ["model.json", "summary.json", "trajectory.npz", VIEW_FILE]
+    assert sorted(p.name for p in run.iterdir()) == [OUTPUT_RECORD, "model.json", "summary.json", "trajectory.npz",
+                                                     VIEW_FILE]

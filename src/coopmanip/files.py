@@ -41,7 +41,8 @@ except ImportError:  # pragma: no cover  (Windows)
 
 __all__ = ["atomic_file", "write_bytes_atomic", "Terminated", "sigterm_unwinds", "terminated", "check_terminated",
            "Busy", "claimed", "remove_stale_files", "sibling_name",
-           "plain_name", "PLAIN_NAME", "OUTPUT_RECORD", "OUTPUT_RECORD_FORMAT", "record_output", "foreign_entry"]
+           "plain_name", "PLAIN_NAME", "OUTPUT_RECORD", "OUTPUT_RECORD_FORMAT", "record_output", "add_to_record",
+           "foreign_entry"]
 
 #: A name that may become a file or folder name: letters, digits, ``_ . + -`` and inner spaces, at most 100
 #: characters, not starting with a dot or a space (no separators, no ``..``, nothing hidden).
@@ -375,6 +376,24 @@ def record_output(folder: Path) -> Path:
     record.write_text(json.dumps({"format": OUTPUT_RECORD_FORMAT, "files": files}, indent=1) + "\n",
                       encoding="utf-8")
     return record
+
+
+def add_to_record(folder: Path, path: Path) -> None:
+    """List ``path``, a file coopmanip has just written under ``folder``, in the folder's record, when the folder
+    has coopmanip's record (a page ``coopmanip view`` adds to a run directory keeps the run
+    replaceable by ``--force``); a folder without a record is left as it is. The record is rewritten atomically."""
+    folder, path = Path(folder), Path(path)
+    if not (folder / OUTPUT_RECORD).is_file():
+        return
+    try:
+        rel = path.resolve().relative_to(folder.resolve()).as_posix()
+    except ValueError:
+        return
+    record = json.loads((folder / OUTPUT_RECORD).read_text(encoding="utf-8"))
+    if not isinstance(record, dict) or record.get("format") != OUTPUT_RECORD_FORMAT:
+        return
+    record["files"] = {**record.get("files", {}), rel: _digest(path)}
+    write_bytes_atomic(folder / OUTPUT_RECORD, (json.dumps(record, indent=1) + "\n").encode("utf-8"))
 
 
 def foreign_entry(folder: Path) -> str | None:

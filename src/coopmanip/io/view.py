@@ -39,7 +39,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from coopmanip.files import Busy, claimed, write_bytes_atomic
+from coopmanip.files import Busy, add_to_record, claimed, write_bytes_atomic
 from coopmanip.io.results import MODEL_FILE, ResultsError, SavedRun
 
 __all__ = ["VIEW_FILE", "THREE_VERSION", "DEFAULT_FPS", "DEFAULT_MAX_FRAMES", "ViewWritten", "grasp_force_parts",
@@ -492,6 +492,7 @@ def write_view(run: SavedRun, out: Path | None = None, *, fps: float = DEFAULT_F
     try:
         with claimed(path) as held:
             write_bytes_atomic(held, data)
+        add_to_record(run.path, path)  # a run directory stays coopmanip's (run --force may replace it)
     except Busy as err:
         raise ResultsError(str(err)) from None
     except OSError as err:
