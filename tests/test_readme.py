@@ -30,3 +30,25 @@ def test_the_urdf_pair_example_runs(tmp_path, monkeypatch):
     traj = env["traj"]
     assert traj.x_o.shape == (21, 6) and traj.h_oS.shape == (21, 12)
     assert np.abs(traj.x_o - traj.x_o_des).max() < 1e-3  # 20 ms of a 5 s path: the box stays on it
+
+
+SPEC = Path(__file__).parents[1] / "docs" / "SPEC.md"
+
+
+def _cited_sections(text: str) -> set[int]:
+    """Every section number a "SPEC §N" citation names, lists included ("SPEC §1, §6", "SPEC §5 and §7")."""
+    found = set()
+    for group in re.findall(r"SPEC §(\d+(?:\s*(?:,|and|–|-)\s*§?\d+)*)", text):
+        found |= {int(n) for n in re.findall(r"\d+", group)}
+    return found
+
+
+def test_every_spec_section_the_readme_cites_exists():
+    cited = _cited_sections(README.read_text(encoding="utf-8"))
+    headings = {int(n) for n in re.findall(r"^## (\d+)\. ", SPEC.read_text(encoding="utf-8"), flags=re.M)}
+    assert {1, 2, 5, 6, 7} <= cited  # the citations this check is about (spatial systems, the rig, faults)
+    assert cited <= headings, f"README cites SPEC §{sorted(cited - headings)}, which docs/SPEC.md lacks"
+
+
+def test_the_citation_reader_reads_lists():
+    assert _cited_sections("see SPEC §1, §6 and SPEC §5 and §7; SPEC §10") == {1, 5, 6, 7, 10}

@@ -108,6 +108,26 @@ class _Progress:
         self.bar.close()
 
 
+#: The commands that simulate, and so may compile the numba kernels on their first use.
+_SIMULATING = frozenset({"run", "compare", "reproduce", "calibrate", "campaign"})
+
+
+def _compile_notice(args) -> contextlib.AbstractContextManager:
+    """One status line when a simulating command compiles the kernels (a numba cache miss), none otherwise."""
+    if args.command not in _SIMULATING:
+        return contextlib.nullcontext()
+    from coopmanip.jit import compile_notice
+
+    def notify(seconds: int) -> None:
+        if not getattr(args, "quiet", False):
+            from tqdm import tqdm
+
+            tqdm.write(f"coopmanip: compiling the simulation kernels, once: about {seconds} s (cached for later runs)",
+                       file=sys.stderr)  # above a progress bar, not inside it
+
+    return compile_notice(notify)
+
+
 def _synthesis_status(scenario, quiet: bool) -> None:
     if scenario.controller.kind == "lpv":
         from coopmanip.synthesis.cache import default_cache_dir
@@ -417,7 +437,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_ERROR
     args.argv = argv
     try:
-        with _failing_well() as held:
+        with _failing_well() as held, _compile_notice(args):
             status = args.func(args)
             sys.stdout.flush()  # a closed pipe is found here, not at exit
         for text in held if status in (EXIT_OK, EXIT_FAILED_CASES) else ():

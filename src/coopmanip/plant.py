@@ -30,13 +30,15 @@ are its oracle (``tests/test_spatial_compiled.py``).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
 from coopmanip.model.interface import KinematicsError
-from coopmanip.model.spatial_chain import SpatialChain, has_spatial_chain
-from coopmanip.model.system import CooperativeSystem, chain_terms, joint_state
+from coopmanip.model.system import CooperativeSystem, chain_terms, joint_state, spatial_chain
+
+if TYPE_CHECKING:
+    from coopmanip.model.spatial_chain import SpatialChain
 
 __all__ = ["SimulationError", "ActuatorFault", "first_control_step", "NEVER", "PlantState", "Accelerations",
            "constrained_dynamics", "actuator_torque", "Plant", "WindowedSineDisturbance"]
@@ -217,7 +219,7 @@ class Plant:
             raise ValueError(f"fault.joint: {self.fault.joint} is not a joint of this system (0 … "
                              f"{self.system.n_q - 1})")
         # spatial systems of URDF arms: the same equations through Pinocchio and compiled algebra
-        object.__setattr__(self, "_chain", SpatialChain(self.system) if has_spatial_chain(self.system) else None)
+        object.__setattr__(self, "_chain", spatial_chain(self.system))
 
     def __getstate__(self) -> dict:
         """Pickled without the chain's workspace (rebuilt on unpickling)."""

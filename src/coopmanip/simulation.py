@@ -282,6 +282,9 @@ def sensor_noise_arrays(sensors: SensorNoise, seed: int, steps: int, n_q: int):
     Counter-based (Philox4x32-10, :func:`coopmanip.kernels.lanes.normal_pair`): the value at
     a control step depends only on the seed, the step and the channel.
     """
+    if not (sensors.q or sensors.dq or sensors.h):  # ideal sensors: no kernel to load (or compile)
+        zero = np.zeros((int(steps) + 1, int(n_q)))
+        return zero, zero, zero
     from coopmanip.kernels.loop import noise_table
 
     Z = noise_table(int(seed), int(steps), int(n_q))

@@ -10,13 +10,11 @@ that the simulator carries (``ControllerState``), not a hidden attribute.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from coopmanip.controllers.compensation import FrictionCompensation, compensation_torque
-from coopmanip.controllers.spatial_kernels import position_torques as compiled_position_torques
-from coopmanip.controllers.spatial_kernels import squeeze as compiled_squeeze
 from coopmanip.forces import (
     MAX_PARTITION_CONDITION,
     SqueezePartition,
@@ -29,9 +27,18 @@ from coopmanip.forces import (
     squeeze_torques,
 )
 from coopmanip.kernels.layout import ControllerArrays
-from coopmanip.model.spatial_chain import SpatialChain, has_spatial_chain
-from coopmanip.model.system import CooperativeSystem, SystemError_, chain_terms, object_state, reduced_dynamics
+from coopmanip.model.system import (
+    CooperativeSystem,
+    SystemError_,
+    chain_terms,
+    object_state,
+    reduced_dynamics,
+    spatial_chain,
+)
 from coopmanip.task import QuinticTask
+
+if TYPE_CHECKING:
+    from coopmanip.model.spatial_chain import SpatialChain
 
 __all__ = ["Measurement", "SqueezeLaw", "CooperativeController", "ControlOutput", "PositionLaw"]
 
@@ -92,7 +99,7 @@ class CooperativeController:
     def __post_init__(self) -> None:
         sys_ = self.system
         # spatial systems of URDF arms: the chain terms through Pinocchio and compiled algebra (same results)
-        object.__setattr__(self, "_chain", SpatialChain(sys_) if has_spatial_chain(sys_) else None)
+        object.__setattr__(self, "_chain", spatial_chain(sys_))
         if self.squeeze is None:
             controlled = ()
         elif sys_.n_passive == 0:
@@ -143,7 +150,7 @@ class CooperativeController:
     def __setstate__(self, state: dict) -> None:
         for k, v in state.items():
             object.__setattr__(self, k, v)
-        chain = SpatialChain(self.system) if has_spatial_chain(self.system) else None
+        chain = spatial_chain(self.system)
         object.__setattr__(self, "_chain", chain)
         if chain is not None:
             self._set_arrays()
@@ -218,6 +225,9 @@ class CooperativeController:
         """:meth:`step` for a spatial system of URDF arms: the same equations on the chain's per-arm blocks
         (:meth:`~coopmanip.model.spatial_chain.SpatialChain.reduced`, the compiled torques of
         :mod:`coopmanip.controllers.spatial_kernels`); the law as in :meth:`step`."""
+        from coopmanip.controllers.spatial_kernels import position_torques as compiled_position_torques
+        from coopmanip.controllers.spatial_kernels import squeeze as compiled_squeeze
+
         chain = self._chain
         passive, P, controlled, uncontrolled = self._arrays
         x_o, dx_o = chain.object_state(meas.q, meas.dq)

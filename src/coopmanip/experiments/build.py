@@ -67,6 +67,7 @@ __all__ = [
     "build_sensor_model",
     "build_design",
     "build_experiment",
+    "design_inputs",
 ]
 
 #: Path sampling for :func:`check_task_path`: one pose every 5 ms of the run.
@@ -297,7 +298,7 @@ def _pose_text(x) -> str:
 
 
 def check_task_path(system: CooperativeSystem, task: Task, *, duration: float, min_sigma: float,
-                    pitch_margin: float = math.radians(10.0)) -> PathCheck:
+                    pitch_margin: float = math.radians(10.0), cache_dir: Path | None = None) -> PathCheck:
     """Check every pose of the desired path over ``[0, duration]`` (one every 5 ms; the build
     checks the whole task, however short the run).
 
@@ -305,9 +306,38 @@ def check_task_path(system: CooperativeSystem, task: Task, *, duration: float, m
     is out of reach or an arm's smallest Jacobian singular value drops below
     ``min_sigma``, and, in space, the time when the object's pitch comes within
     ``pitch_margin`` (rad) of ±90°, where the Euler-rate map E(φ) is singular (SPEC §5).
+    With ``cache_dir`` the answer (a check or a refusal) is looked up in and stored to the
+    disk cache of :mod:`coopmanip.experiments.path_cache`, keyed on the system, the sampled
+    poses and the thresholds.
     """
+    from coopmanip.experiments.path_cache import load_path_check, path_key, store_path_check
+
     times = np.linspace(0.0, duration, max(2, int(np.ceil(duration / PATH_CHECK_STEP)) + 1))
     poses = task.reference(times)[0]
+    key = None if cache_dir is None else path_key(system, task, times, poses, min_sigma=min_sigma,
+                                                  pitch_margin=pitch_margin)
+    stored = None if key is None else load_path_check(cache_dir, key)
+    if stored is not None:
+        if stored.get("error") is not None:
+            raise TaskPathError(stored["error"])
+        c = stored["check"]
+        return PathCheck(tuple(map(float, c["min_sigma"])), tuple(map(float, c["at_time"])), float(c["threshold"]),
+                         int(c["samples"]))
+    try:
+        check = _check_poses(system, task, times, poses, min_sigma=min_sigma, pitch_margin=pitch_margin)
+    except TaskPathError as err:
+        if key is not None:
+            store_path_check(cache_dir, key, {"error": str(err)})
+        raise
+    if key is not None:
+        store_path_check(cache_dir, key, {"check": {k: list(v) if isinstance(v, tuple) else v
+                                                    for k, v in check.to_dict().items()}})
+    return check
+
+
+def _check_poses(system: CooperativeSystem, task: Task, times: np.ndarray, poses: np.ndarray, *, min_sigma: float,
+                 pitch_margin: float) -> PathCheck:
+    """:func:`check_task_path` on the sampled ``poses`` at ``times``, without the cache."""
     best = np.full(system.m, np.inf)
     where = np.zeros(system.m)
     q = None
@@ -437,12 +467,16 @@ def build_design(scenario: Scenario, *, cache_dir: Path | None = None) -> Design
     """Nominal system and task of ``scenario``, the task path checked over ``[0, max(T, run)]``, and the design.
 
     Raises :class:`TaskPathError`, :class:`ScenarioError` or ``SynthesisError`` with a
-    message naming what to change.
+    message naming what to change. The path check and the quasi-LPV synthesis are cached in
+    ``cache_dir`` (default :func:`coopmanip.synthesis.cache.default_cache_dir`).
     """
+    from coopmanip.synthesis.cache import default_cache_dir
+
     nominal = nominal_system(scenario)
     task = build_task(scenario)
     path = check_task_path(nominal, task, duration=max(task.duration, scenario.duration),
-                           min_sigma=scenario.task.min_sigma, pitch_margin=math.radians(scenario.task.pitch_margin))
+                           min_sigma=scenario.task.min_sigma, pitch_margin=math.radians(scenario.task.pitch_margin),
+                           cache_dir=default_cache_dir() if cache_dir is None else cache_dir)
     return Design(scenario, nominal, task, path, synthesize(scenario, nominal, task, cache_dir=cache_dir))
 
 
@@ -466,13 +500,24 @@ class Experiment:
         return choose_engine(self.truth, self.controller)
 
 
-def build_experiment(scenario: Scenario, *, cache_dir: Path | None = None) -> Experiment:
-    """:func:`build_design`, then the true system, the plant and the controller of ``scenario``.
+def design_inputs(scenario: Scenario) -> str:
+    """The parts of ``scenario`` that decide :func:`build_design` (the system, the task, the controller and the
+    simulation's horizon and period), as canonical JSON: scenarios with equal inputs have equal designs, so one
+    design serves every variant of a case that changes only its plant, sensors, disturbance or compensation."""
+    return scenario.model_dump_json(include={"system", "task", "controller", "simulation"})
+
+
+def build_experiment(scenario: Scenario, *, cache_dir: Path | None = None, design: Design | None = None) -> Experiment:
+    """:func:`build_design` (or ``design``, made for a scenario of the same :func:`design_inputs`), then the true
+    system, the plant and the controller of ``scenario``.
 
     Raises :class:`TaskPathError`, :class:`ScenarioError`, ``SynthesisError`` or
     ``SystemError_`` with a message naming what to change.
     """
-    d = build_design(scenario, cache_dir=cache_dir)
+    if design is not None and design_inputs(design.scenario) != design_inputs(scenario):
+        raise ValueError("build_experiment: the design was made for a scenario with another system, task, "
+                         "controller or simulation")
+    d = design if design is not None else build_design(scenario, cache_dir=cache_dir)
     truth = plant_system(scenario, d.nominal)
     controller = build_controller(scenario, d.nominal, d.task, d.synthesis)
     fault, switch = build_fault(scenario, controller)

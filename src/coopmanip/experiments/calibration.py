@@ -33,7 +33,6 @@ from dataclasses import dataclass
 from typing import Callable, Mapping, Sequence
 
 import numpy as np
-from scipy.optimize import brentq
 
 from coopmanip.controllers.compensation import FrictionCompensation
 from coopmanip.experiments.build import Experiment, build_experiment
@@ -192,6 +191,8 @@ def calibrate_friction(
     ``on_evaluation(ĉ, r, L2, E)`` is called after every run. Raises
     :class:`CalibrationError` if a target cannot be bracketed or the fit stalls the robot.
     """
+    from scipy.optimize import brentq  # only the calibration needs scipy.optimize
+
     targets = dict(REFERENCE_TARGETS if targets is None else targets)
     if set(targets) != set(REFERENCE_TARGETS):
         raise CalibrationError(f"targets: give both {', '.join(REFERENCE_TARGETS)}, got {', '.join(targets)}")

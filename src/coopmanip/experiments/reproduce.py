@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
-from coopmanip.experiments.build import TaskPathError, build_experiment
+from coopmanip.experiments.build import Design, TaskPathError, build_design, build_experiment, design_inputs
 from coopmanip.experiments.reference import (
     FINDINGS,
     FITTED_NUMBERS,
@@ -213,13 +213,14 @@ def reproduce(
     stages "build", "simulate" and "done" / "failed: <error>" (for progress display).
     """
     outcomes = []
+    designs = _Designs(cache_dir)
     for name in cases:
         start = time.perf_counter()
         try:
             if on_case:
                 on_case(name, "build")
             scenario = load_scenario(name, case_overrides(name, quick=quick, overrides=overrides))
-            experiment = build_experiment(scenario, cache_dir=cache_dir)
+            experiment = designs.experiment(scenario)
             if on_case:
                 on_case(name, "simulate")
             result = run_experiment(experiment)
@@ -240,15 +241,33 @@ def reproduce(
         paper=evaluate_findings(paper_values()),
         quick=quick,
         overrides=tuple(overrides),
-        diagnostics=diagnose(outcomes, quick=quick, overrides=overrides, cache_dir=cache_dir),
+        diagnostics=diagnose(outcomes, quick=quick, overrides=overrides, cache_dir=cache_dir, designs=designs),
     )
 
 
-def _run(name: str, extra: Sequence[str], *, quick: bool, overrides: Sequence[str], cache_dir: Path | None):
+class _Designs:
+    """The designs of one reproduction by :func:`~coopmanip.experiments.build.design_inputs`: the diagnostics'
+    variants of a case (another plant, sensors, disturbance) share its design instead of re-checking the path
+    and re-certifying the quasi-LPV law dozens of times. A failed design is not kept (it raises again)."""
+
+    def __init__(self, cache_dir: Path | None):
+        self.cache_dir = cache_dir
+        self._made: dict[str, Design] = {}
+
+    def experiment(self, scenario):
+        key = design_inputs(scenario)
+        if key not in self._made:
+            self._made[key] = build_design(scenario, cache_dir=self.cache_dir)
+        return build_experiment(scenario, design=self._made[key])
+
+
+def _run(name: str, extra: Sequence[str], *, quick: bool, overrides: Sequence[str], cache_dir: Path | None,
+         designs: _Designs | None = None):
     """One extra run of case ``name`` with ``extra`` overrides after the case's own (``None`` if it fails)."""
+    designs = designs or _Designs(cache_dir)
     try:
         scenario = load_scenario(name, [*case_overrides(name, quick=quick, overrides=overrides), *extra])
-        return run_experiment(build_experiment(scenario, cache_dir=cache_dir))
+        return run_experiment(designs.experiment(scenario))
     except CASE_ERRORS:
         return None
 
@@ -259,7 +278,7 @@ def _values(result) -> IndexValues:
 
 
 def diagnose(outcomes: Sequence[CaseOutcome], *, quick: bool, overrides: Sequence[str],
-             cache_dir: Path | None = None) -> Diagnostics:
+             cache_dir: Path | None = None, designs: _Designs | None = None) -> Diagnostics:
     """The measurements of :class:`Diagnostics` (extra runs, no files)."""
     import numpy as np
 
@@ -267,7 +286,7 @@ def diagnose(outcomes: Sequence[CaseOutcome], *, quick: bool, overrides: Sequenc
     from coopmanip.model.system import chain_terms, reduced_dynamics
     from coopmanip.simulation import measured_arrays
 
-    kw = dict(quick=quick, overrides=overrides, cache_dir=cache_dir)
+    kw = dict(quick=quick, overrides=overrides, cache_dir=cache_dir, designs=designs or _Designs(cache_dir))
     omegas = QUICK_GRIDS["omega_n"] if quick else HYBRID_NATURAL_FREQUENCIES
     cutoffs = QUICK_GRIDS["cutoffs"] if quick else WRENCH_CUTOFFS
     sensor_settings = QUICK_GRIDS["sensors"] if quick else SENSOR_SETTINGS

@@ -8,6 +8,7 @@ and ν must be checked") and the software versions that produced it.
 
 from __future__ import annotations
 
+import functools
 import platform
 import time
 from dataclasses import dataclass
@@ -32,14 +33,20 @@ _PACKAGES = ("numpy", "scipy", "numba", "cvxpy", "clarabel", "pydantic", "matplo
 
 
 def software_versions() -> dict[str, str | None]:
-    """Versions of Python, coopmanip and the numerical packages (``None``: not installed)."""
+    """Versions of Python, coopmanip and the numerical packages (``None``: not installed), read once per
+    process (the metadata lookups cost ≈ 0.1 s, and a reproduction records them for every run)."""
+    return dict(_installed_versions())
+
+
+@functools.cache
+def _installed_versions() -> tuple[tuple[str, str | None], ...]:
     out: dict[str, str | None] = {"python": platform.python_version(), "coopmanip": coopmanip.__version__}
     for name in _PACKAGES:
         try:
             out[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
             out[name] = None
-    return out
+    return tuple(out.items())
 
 
 def lpv_validity(arrays: Mapping[str, np.ndarray], rho_bound, rate_bound, *, columns=None) -> dict[str, Any]:

@@ -16,8 +16,9 @@ forces in N, moments and torques in N m, time in s.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
-from typing import Mapping
+from typing import Any, Callable, Mapping, Sequence
 
 import matplotlib as mpl
 import numpy as np
@@ -36,6 +37,7 @@ __all__ = [
     "squeeze_force_figure",
     "squeeze_comparison_figure",
     "comparison_figure",
+    "render_all",
 ]
 
 #: File names written by :func:`write_run_figures`, in order.
@@ -459,3 +461,52 @@ def comparison_figure(
             axes[-1].set_xlim(t_all.min(), t_all.max())
         fig.suptitle(f"{title}: {heading}" if title else f"comparison: {heading}")
         return _save(fig, path)
+
+
+# --------------------------------------------------------------------------- many figures at once
+
+
+def _quiet_worker() -> None:
+    """Worker processes leave Ctrl-C to the parent, which stops the pool and cleans up."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _render(job) -> Any:
+    function, args, kwargs = job
+    return function(*args, **kwargs)
+
+
+def render_all(jobs: Sequence[tuple[Callable, tuple, dict]], *, workers: int | None = None) -> list[Any]:
+    """Run figure jobs ``(function, args, kwargs)`` (module-level functions such as :func:`write_run_figures`)
+    on ``workers`` processes (default: one per core, at most one per job; 1: in this process) and return, in
+    job order, each job's result or the exception it raised.
+
+    A figure depends only on its inputs, so the files are the same bytes whichever process draws them; the
+    workers start from a clean interpreter (``forkserver``/``spawn``, never a fork of this process's threads).
+    """
+    jobs = list(jobs)
+    workers = min(len(jobs), os.cpu_count() or 1) if workers is None else min(workers, len(jobs))
+    if workers <= 1:
+        out = []
+        for job in jobs:
+            try:
+                out.append(_render(job))
+            except Exception as err:  # noqa: BLE001  (returned to the caller, who decides)
+                out.append(err)
+        return out
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    methods = multiprocessing.get_all_start_methods()
+    context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_quiet_worker) as pool:
+        futures = [pool.submit(_render, job) for job in jobs]
+        out = []
+        for future in futures:
+            try:
+                out.append(future.result())
+            except Exception as err:  # noqa: BLE001
+                out.append(err)
+        return out

@@ -30,7 +30,14 @@ from coopmanip.experiments.scenario import (
 )
 from coopmanip.experiments.synthesis import GameTheoryRecord, LpvRecord
 from coopmanip.files import check_terminated
-from coopmanip.io.results import atomic_directory, to_jsonable, write_json, write_run_files
+from coopmanip.io.results import (
+    FIGURES_DIR,
+    atomic_directory,
+    run_figure_inputs,
+    to_jsonable,
+    write_json,
+    write_run_files,
+)
 
 __all__ = ["REPORT_FILE", "REPRODUCE_FILE", "table_rows", "render_report", "write_reproduction"]
 
@@ -309,33 +316,55 @@ def render_report(rep: Reproduction, *, command: str | None = None) -> str:
     return "\n".join(out)
 
 
-def _comparison_figures(rep: Reproduction, figures_dir: Path) -> tuple[list[Path], list[str]]:
-    try:
-        from coopmanip.io.figures import comparison_figure, squeeze_comparison_figure
-    except ImportError as err:
-        return [], [f"comparison figures skipped: the figures module is not available ({err})"]
+def _comparison_figures(rep: Reproduction, figures_dir: Path) -> list[tuple]:
+    """The jobs of the comparisons across cases (:func:`coopmanip.io.figures.render_all`'s form)."""
+    from coopmanip.io.figures import comparison_figure, squeeze_comparison_figure
+
     runs = {c.name: c.result.arrays for c in rep.cases if c.result is not None}
-    paths, warnings = [], []
     figures_dir.mkdir(exist_ok=True)
     jobs = []
     for config in ("full", "under"):
         group = {n: a for n, a in runs.items() if n.startswith(f"uarm2-{config}-") and "nosqueeze" not in n}
         if group:
-            jobs.append(lambda g=group, c=config: comparison_figure(
-                g, figures_dir / f"tracking_error_{c}.png", quantity="tracking_error",
-                title=f"{'fully actuated' if c == 'full' else 'underactuated'}"))
+            jobs.append((comparison_figure, (group, figures_dir / f"tracking_error_{config}.png"),
+                         {"quantity": "tracking_error",
+                          "title": f"{'fully actuated' if config == 'full' else 'underactuated'}"}))
     for law in ("lpv", "game"):
         on, off = runs.get(f"uarm2-under-{law}"), runs.get(f"uarm2-under-{law}-nosqueeze")
         if on is not None and off is not None:
-            jobs.append(lambda a=on, b=off, l=law: squeeze_comparison_figure(
-                a, b, figures_dir / f"squeeze_on_off_{l}.png", title=f"underactuated, {l}"))
-    for job in jobs:
-        try:
-            paths.append(Path(job()))
-        except Exception as err:  # a figure is not worth losing the runs
-            check_terminated()
-            warnings.append(f"comparison figure skipped: {type(err).__name__}: {err}")
-    return paths, warnings
+            jobs.append((squeeze_comparison_figure, (on, off, figures_dir / f"squeeze_on_off_{law}.png"),
+                         {"title": f"underactuated, {law}"}))
+    return jobs
+
+
+def _draw(rep: Reproduction, tmp: Path) -> tuple[dict[str, tuple[list[Path], list[str]]], list[str]]:
+    """Every figure of the reproduction (each case's four, then the comparisons), drawn on all cores
+    (:func:`coopmanip.io.figures.render_all`): per case its paths and warnings, and the comparisons' warnings."""
+    try:
+        from coopmanip.io.figures import render_all, write_run_figures
+    except ImportError as err:
+        check_terminated()
+        why = f"the figures module is not available ({err})"
+        return ({c.name: ([], [f"figures skipped: {why}"]) for c in rep.cases if c.result is not None},
+                [f"comparison figures skipped: {why}"])
+    cases = [c for c in rep.cases if c.result is not None]
+    jobs = []
+    for case in cases:
+        arrays, model, keywords = run_figure_inputs(case.result)
+        directory = tmp / case.name / FIGURES_DIR
+        directory.mkdir(parents=True)
+        jobs.append((write_run_figures, (arrays, directory), {"model": model, **keywords}))
+    comparisons = _comparison_figures(rep, tmp / "figures")
+    results = render_all(jobs + comparisons)
+    check_terminated()
+    drawn, warnings = {}, []
+    for case, result in zip(cases, results):  # a figure is not worth losing the runs
+        drawn[case.name] = (([], [f"figures skipped: {type(result).__name__}: {result}"])
+                            if isinstance(result, Exception) else ([Path(p) for p in result], []))
+    for result in results[len(cases):]:
+        if isinstance(result, Exception):
+            warnings.append(f"comparison figure skipped: {type(result).__name__}: {result}")
+    return drawn, warnings
 
 
 def write_reproduction(rep: Reproduction, out_dir: Path, *, overwrite: bool = False, figures: bool = True,
@@ -344,16 +373,15 @@ def write_reproduction(rep: Reproduction, out_dir: Path, *, overwrite: bool = Fa
     out_dir = Path(out_dir).expanduser().absolute()
     warnings: list[str] = []
     with atomic_directory(out_dir, overwrite=overwrite) as tmp:
+        drawn, comparison_warnings = _draw(rep, tmp) if figures else ({}, [])
         for case in rep.cases:
             if case.result is None:
                 continue
             case_dir = tmp / case.name
-            case_dir.mkdir()
-            written = write_run_files(case.result, case_dir, figures=figures)
+            case_dir.mkdir(exist_ok=True)
+            written = write_run_files(case.result, case_dir, figures=figures, drawn=drawn.get(case.name))
             warnings += [f"{case.name}: {w}" for w in written.warnings]
-        if figures:
-            _, w = _comparison_figures(rep, tmp / "figures")
-            warnings += w
+        warnings += comparison_warnings
         (tmp / REPORT_FILE).write_text(render_report(rep, command=command), encoding="utf-8")
         write_json(tmp / REPRODUCE_FILE, {
             "format": REPRODUCE_FORMAT,

@@ -62,6 +62,7 @@ __all__ = [
     "written_by_coopmanip",
     "atomic_directory",
     "write_run_files",
+    "run_figure_inputs",
     "write_run",
     "load_run",
     "check_arrays",
@@ -315,17 +316,28 @@ def _write_figures(arrays: Mapping, model: Mapping, directory: Path, *, title: s
         return [], [f"figures skipped: {type(err).__name__}: {err}"]
 
 
-def write_run_files(result, directory: Path, *, figures: bool = True, animation: bool = False) -> WrittenRun:
-    """Write a run's files into an existing (empty) ``directory``; not atomic by itself."""
-    directory = Path(directory)
+def run_figure_inputs(result) -> tuple[dict[str, np.ndarray], dict[str, Any], dict[str, Any]]:
+    """``(arrays, model, keywords)`` of a run's figures: what :func:`coopmanip.io.figures.write_run_figures`
+    draws (the trajectory.npz arrays, model.json's dict, the title and the fault's events)."""
     arrays = {k: np.ascontiguousarray(v, dtype=float) for k, v in result.arrays.items() if k in TRAJECTORY_ARRAYS}
     model = {"plant": model_dict(result.truth), "nominal": model_dict(result.nominal)}
+    return arrays, model, {"title": result.scenario.name or "run", "events": fault_events(result.fault)}
+
+
+def write_run_files(result, directory: Path, *, figures: bool = True, animation: bool = False,
+                    drawn: tuple[list[Path], list[str]] | None = None) -> WrittenRun:
+    """Write a run's files into an existing (empty) ``directory``; not atomic by itself. ``drawn``: the figures'
+    paths and warnings when the caller has drawn them already (``coopmanip reproduce`` draws its cases'
+    figures in parallel)."""
+    directory = Path(directory)
+    arrays, model, keywords = run_figure_inputs(result)
     summary = summary_dict(result)
     warnings: list[str] = []
     fig_paths: list[Path] = []
-    if figures:
-        fig_paths, warnings = _write_figures(arrays, model, directory / FIGURES_DIR, title=result.scenario.name or "run",
-                                             events=fault_events(result.fault))
+    if drawn is not None:
+        fig_paths, warnings = list(drawn[0]), list(drawn[1])
+    elif figures:
+        fig_paths, warnings = _write_figures(arrays, model, directory / FIGURES_DIR, **keywords)
     if animation:
         try:
             from coopmanip.io.animation import write_animation

@@ -7,21 +7,21 @@ their plain-data form ``to_dict()`` for ``summary.json``.
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
-from coopmanip.experiments.build import Design
-from coopmanip.experiments.calibration import CalibrationResult
-from coopmanip.experiments.compare import ScenarioOutcome
 from coopmanip.experiments.indexes import Indexes, performance_indexes
-from coopmanip.experiments.reference import FINDINGS
-from coopmanip.experiments.registry import ScenarioInfo
-from coopmanip.experiments.reproduce import Reproduction
 from coopmanip.experiments.run import RunResult, lpv_validity
 from coopmanip.experiments.synthesis import GameTheoryRecord, LpvRecord, SynthesisRecord
-from coopmanip.io.report import table_rows
 from coopmanip.io.results import ResultsError, SavedRun, WrittenRun
+
+if TYPE_CHECKING:  # the other commands' results: their modules are imported by the commands that make them
+    from coopmanip.experiments.build import Design
+    from coopmanip.experiments.calibration import CalibrationResult
+    from coopmanip.experiments.compare import ScenarioOutcome
+    from coopmanip.experiments.registry import ScenarioInfo
+    from coopmanip.experiments.reproduce import Reproduction
 
 __all__ = [
     "num",
@@ -221,6 +221,9 @@ def comparison_text(outcomes: Sequence[ScenarioOutcome]) -> str:
 
 def reproduction_text(rep: Reproduction) -> str:
     """``coopmanip reproduce``: ours beside the paper's for every case, then each finding."""
+    from coopmanip.experiments.reference import FINDINGS
+    from coopmanip.io.report import table_rows
+
     rows = []
     for row in table_rows(rep):
         cells = [row["case"]]

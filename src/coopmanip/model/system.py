@@ -181,6 +181,17 @@ def is_analytic_planar(system: CooperativeSystem) -> bool:
     return isinstance(system.obj, RigidObject) and all(type(a) is Arm for a in system.arms)
 
 
+def spatial_chain(system: CooperativeSystem):
+    """The compiled chain (:class:`~coopmanip.model.spatial_chain.SpatialChain`) of ``system`` where it
+    models it (a spatial object held by six-joint URDF arms), else ``None``. The chain's module (numba
+    kernels, Pinocchio) is imported only for a spatial system, so planar work does not load it."""
+    if not isinstance(system.obj, SpatialObject):
+        return None
+    from coopmanip.model.spatial_chain import SpatialChain, has_spatial_chain
+
+    return SpatialChain(system) if has_spatial_chain(system) else None
+
+
 def permutation_active_passive(system: CooperativeSystem) -> np.ndarray:
     """Orthogonal permutation ``P_AP`` with ``[q_a; q_p] = P_AP q`` (paper §2.2)."""
     order = np.concatenate([np.flatnonzero(~system.passive), np.flatnonzero(system.passive)])

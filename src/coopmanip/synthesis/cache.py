@@ -43,7 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from coopmanip.files import write_bytes_atomic
 from coopmanip.synthesis.errors import SynthesisError
-from coopmanip.synthesis.lpv import LpvOptions, LpvProblem, LpvSynthesis, lpv_problem, restore, solve_lpv
+from coopmanip.synthesis.lpv import LpvOptions, LpvProblem, LpvSynthesis, lpv_problem, restore
 
 __all__ = [
     "CACHE_FORMAT",
@@ -203,6 +203,8 @@ def synthesize_lpv_cached(
     cached = load(cache_dir, key, problem)
     if cached is not None:
         return cached
+    from coopmanip.synthesis.lpv.solve import solve_lpv
+
     result = dataclasses.replace(solve_lpv(problem), versions=versions)
     store(cache_dir, key, result)
     return result

@@ -17,6 +17,8 @@ The synthesis is three concerns, one module each:
 No file is read or written here; the disk cache is :mod:`coopmanip.synthesis.cache`.
 """
 
+from typing import TYPE_CHECKING
+
 from coopmanip.synthesis.lpv.certificate import LpvCertificate, LpvSynthesis, certify, restore
 from coopmanip.synthesis.lpv.formulation import (
     PAPER_BASIS,
@@ -33,7 +35,20 @@ from coopmanip.synthesis.lpv.formulation import (
     paper_basis,
     sign_combinations,
 )
-from coopmanip.synthesis.lpv.solve import solve_lpv, synthesize_lpv
+
+if TYPE_CHECKING:
+    from coopmanip.synthesis.lpv.solve import solve_lpv, synthesize_lpv
+
+
+def __getattr__(name: str):
+    """The solver functions, imported on first use (the SDP stack, scipy.sparse and cvxpy, is only
+    loaded by a command that solves)."""
+    if name in ("solve_lpv", "synthesize_lpv"):
+        from coopmanip.synthesis.lpv.solve import solve_lpv, synthesize_lpv
+
+        return {"solve_lpv": solve_lpv, "synthesize_lpv": synthesize_lpv}[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "Basis",

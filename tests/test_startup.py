@@ -1,0 +1,196 @@
+"""Start-up work done once: the task-path check cached on disk by a key of everything that decides it, the
+kernels' compilation announced only when it happens, and each command importing only what it needs."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import coopmanip
+import coopmanip.experiments.build as build
+from coopmanip.experiments.build import PathCheck, TaskPathError, check_task_path
+from coopmanip.experiments.path_cache import path_entry, path_key
+from coopmanip.model.uarm2 import uarm2_system
+from coopmanip.task import QuinticTask
+
+SRC = str(Path(coopmanip.__file__).resolve().parents[1])
+#: The paper's task (SPEC §1): the line from [0.20, 0.35, 0°] to [0.25, 0.40, 0°] in 5 s.
+PAPER_TASK = QuinticTask((0.20, 0.35, 0.0), (0.25, 0.40, 0.0), 5.0)
+
+
+def _check(system=None, task=PAPER_TASK, cache_dir=None, **kw):
+    kw = {"duration": 5.0, "min_sigma": 0.03, **kw}
+    return check_task_path(system or uarm2_system(), task, cache_dir=cache_dir, **kw)
+
+
+def _no_computation(monkeypatch):
+    def refuse(*a, **k):
+        raise AssertionError("the path was checked again instead of read from the cache")
+
+    monkeypatch.setattr(build, "_check_poses", refuse)
+
+
+# --- the path-check cache ----------------------------------------------------------------------
+
+
+def test_a_cached_check_is_the_computed_one_read_back_without_computing(tmp_path, monkeypatch):
+    computed = _check()
+    first = _check(cache_dir=tmp_path)
+    assert first == computed and isinstance(first, PathCheck)
+    [entry] = tmp_path.glob("path-*.json")
+    assert json.loads(entry.read_text())["result"]["check"]["samples"] == 1001  # one pose per 5 ms of 5 s
+    _no_computation(monkeypatch)
+    assert _check(cache_dir=tmp_path) == computed  # bit for bit: floats stored as JSON round-trip exactly
+
+
+def test_a_refusal_is_cached_with_its_message(tmp_path, monkeypatch):
+    far = QuinticTask((0.20, 0.35, 0.0), (0.60, 0.40, 0.0), 5.0)  # the wrist leaves the arms' reach
+    with pytest.raises(TaskPathError) as computed:
+        _check(task=far, cache_dir=tmp_path)
+    _no_computation(monkeypatch)
+    with pytest.raises(TaskPathError) as cached:
+        _check(task=far, cache_dir=tmp_path)
+    assert str(cached.value) == str(computed.value) and "t = " in str(cached.value)
+
+
+def test_a_damaged_or_edited_entry_is_checked_again_and_rewritten(tmp_path):
+    good = _check(cache_dir=tmp_path)
+    [entry] = tmp_path.glob("path-*.json")
+    meta = json.loads(entry.read_text())
+    meta["result"]["check"]["min_sigma"][0] = 0.5  # a hand edit: the digest no longer matches
+    entry.write_text(json.dumps(meta))
+    assert _check(cache_dir=tmp_path) == good
+    assert json.loads(entry.read_text())["result"]["check"]["min_sigma"][0] == good.min_sigma[0]
+    entry.write_text("{not json")
+    assert _check(cache_dir=tmp_path) == good
+
+
+def _key(system=None, task=PAPER_TASK, duration=5.0, min_sigma=0.03, pitch_margin=math.radians(10.0)):
+    times = np.linspace(0.0, duration, int(np.ceil(duration / build.PATH_CHECK_STEP)) + 1)
+    return path_key(system or uarm2_system(), task, times, task.reference(times)[0], min_sigma=min_sigma,
+                    pitch_margin=pitch_margin)
+
+
+def test_the_key_names_the_thresholds_the_task_and_the_duration():
+    base = _key()
+    others = [_key(min_sigma=0.031), _key(pitch_margin=math.radians(9.0)), _key(duration=5.5),
+              _key(task=QuinticTask((0.20, 0.35, 0.0), (0.25, 0.40, 1e-9), 5.0)),
+              _key(system=dataclasses.replace(uarm2_system(), elbows=(1, 1)))]  # the bundled branches: (-1, 1)
+    assert len({base, *others}) == 1 + len(others)
+    assert _key() == base  # deterministic
+
+
+@settings(max_examples=30, deadline=None)
+@given(arm=st.integers(0, 1), field=st.sampled_from(["lengths", "base"]), index=st.integers(0, 2),
+       ulps=st.integers(1, 2**20))
+def test_any_change_of_an_arm_changes_the_key(arm, field, index, ulps):
+    """The smallest change of any length or base coordinate (a few ulps) is another key: floats enter exactly."""
+    system = uarm2_system()
+    values = list(getattr(system.arms[arm], field))
+    values[index] = float(values[index] + ulps * np.spacing(values[index]))  # ulps steps up (0 → denormals)
+    arms = list(system.arms)
+    arms[arm] = dataclasses.replace(arms[arm], **{field: tuple(values)})
+    assert _key(system=dataclasses.replace(system, arms=tuple(arms))) != _key(system=system)
+
+
+def test_the_build_caches_the_check_in_its_cache_folder(tmp_path, monkeypatch):
+    from coopmanip.experiments.build import build_design
+    from coopmanip.experiments.scenario import load_scenario
+
+    scenario = load_scenario("uarm2-full-game", ["simulation.duration=0.05"])
+    first = build_design(scenario, cache_dir=tmp_path)
+    assert path_entry(tmp_path, _key(min_sigma=scenario.task.min_sigma)).exists()
+    _no_computation(monkeypatch)
+    assert build_design(scenario, cache_dir=tmp_path).path_check == first.path_check
+
+
+# --- the compile notice ------------------------------------------------------------------------
+
+_PROBE = """
+from numba import njit
+
+
+@njit(cache=True)
+def twice(x):
+    return 2.0 * x
+"""
+
+_DRIVE = """
+import importlib.util, sys
+from coopmanip.jit import compile_notice
+spec = importlib.util.spec_from_file_location("coopmanip.probe_kernels", sys.argv[1])
+module = importlib.util.module_from_spec(spec)
+sys.modules[spec.name] = module
+spec.loader.exec_module(module)
+seen = []
+with compile_notice(seen.append):
+    assert module.twice(1.5) == 3.0
+print(seen)
+"""
+
+
+def test_the_compile_notice_comes_on_a_cache_miss_only(tmp_path):
+    """A coopmanip kernel compiled in a fresh process is announced once (numba's compile event); the next
+    process loads it from the disk cache and announces nothing."""
+    (tmp_path / "probe.py").write_text(textwrap.dedent(_PROBE))
+    (tmp_path / "drive.py").write_text(textwrap.dedent(_DRIVE))
+
+    def run() -> str:
+        env = {"PYTHONPATH": SRC, "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
+        done = subprocess.run([sys.executable, str(tmp_path / "drive.py"), str(tmp_path / "probe.py")],
+                              capture_output=True, text=True, env=env, timeout=120)
+        assert done.returncode == 0, done.stderr
+        return done.stdout.strip()
+
+    assert run() == "[30]"  # compiled: one notice, with the expected seconds of a non-kernel module
+    assert run() == "[]"  # loaded from tmp_path/__pycache__: silent
+
+
+def test_the_expected_compile_time_follows_the_kernel_family():
+    from coopmanip.jit import COMPILE_SECONDS, compile_seconds
+
+    assert compile_seconds("coopmanip.kernels.loop") == dict(COMPILE_SECONDS)["coopmanip.kernels"]
+    assert compile_seconds("coopmanip.model.chain_kernels") == dict(COMPILE_SECONDS)["coopmanip.model.chain_kernels"]
+    assert compile_seconds("numpy.linalg") is None and compile_seconds("coopmanipx") is None
+
+
+# --- imports: each command loads what it needs -------------------------------------------------
+
+HEAVY = ("dask", "distributed", "pyarrow", "cvxpy", "clarabel", "scipy.optimize", "scipy.sparse", "matplotlib",
+         "pinocchio", "coopmanip.model.chain_kernels", "coopmanip.controllers.spatial_kernels",
+         "coopmanip.campaign.runner", "coopmanip.experiments.calibration")
+
+
+def _loaded_after(code: str, tmp_path) -> set[str]:
+    script = textwrap.dedent(code) + "\nimport sys, json\nprint(json.dumps(sorted(sys.modules)))\n"
+    env = {"PYTHONPATH": SRC, "PATH": "/usr/bin:/bin", "HOME": str(tmp_path),
+           "COOPMANIP_CACHE": str(tmp_path / "cache")}
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=600)
+    assert done.returncode == 0, done.stderr
+    return set(json.loads(done.stdout.strip().splitlines()[-1]))
+
+
+def test_building_the_parser_loads_no_heavy_library(tmp_path):
+    loaded = _loaded_after("from coopmanip.cli import build_parser\nbuild_parser().parse_args(['list'])", tmp_path)
+    assert not {m for m in HEAVY if m in loaded}
+    assert "numba" not in loaded and "coopmanip.experiments.scenario" not in loaded
+
+
+def test_a_planar_run_without_figures_loads_neither_spatial_kernels_nor_solvers_nor_plots(tmp_path):
+    loaded = _loaded_after(f"""
+        from coopmanip.cli import main
+        assert main(["run", "uarm2-full-game", "--out", {str(tmp_path / "run")!r}, "--no-figures",
+                     "--set", "simulation.duration=0.05", "-q"]) == 0
+    """, tmp_path)
+    assert not {m for m in HEAVY if m in loaded}
+    assert "coopmanip.kernels.loop" in loaded  # the planar closed loop is what it ran
