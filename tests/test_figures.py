@@ -251,3 +251,22 @@ def test_animation_duration_option(tmp_path):
     path = write_animation(synthetic_run(me, n=101), me[0], tmp_path / "short.gif", fps=10, duration_s=2.0)
     with Image.open(path) as im:
         assert im.n_frames == 20 and im.info["duration"] == 100
+
+
+def test_figures_drawn_by_worker_processes_are_the_same_bytes(tmp_path):
+    """`render_all` draws jobs on several processes (how `coopmanip reproduce` draws its cases): the files
+    equal those drawn in this process, byte for byte, and a failing job is returned, not raised."""
+    from coopmanip.io.figures import render_all
+
+    runs = [synthetic_run(two_arm_model(), squeeze_gain=g) for g in (1.0, 0.5)]
+    jobs = lambda root: [(write_run_figures, (r, root / f"run{i}"), {"title": f"run {i}"})  # noqa: E731
+                         for i, r in enumerate(runs)] + [(write_run_figures, ({"t": np.zeros(3)}, root), {"title": "x"})]
+    for root in (tmp_path / "here", tmp_path / "workers"):
+        for i in range(2):
+            (root / f"run{i}").mkdir(parents=True)
+    here = render_all(jobs(tmp_path / "here"), workers=1)
+    there = render_all(jobs(tmp_path / "workers"), workers=2)
+    for a, b in zip(here[:2], there[:2]):
+        assert [p.name for p in a] == [p.name for p in b] == list(FIGURE_NAMES)
+        assert [p.read_bytes() for p in a] == [p.read_bytes() for p in b]
+    assert isinstance(here[2], ValueError) and isinstance(there[2], ValueError) and "x_o" in str(there[2])

@@ -194,3 +194,41 @@ def test_a_planar_run_without_figures_loads_neither_spatial_kernels_nor_solvers_
     """, tmp_path)
     assert not {m for m in HEAVY if m in loaded}
     assert "coopmanip.kernels.loop" in loaded  # the planar closed loop is what it ran
+
+
+# --- one design per case in a reproduction -----------------------------------------------------
+
+
+def test_a_design_serves_only_scenarios_with_its_inputs():
+    from coopmanip.experiments.build import build_design, build_experiment, design_inputs
+    from coopmanip.experiments.scenario import load_scenario
+
+    short = ["simulation.duration=0.05"]
+    base = load_scenario("uarm2-full-game", short)
+    variant = load_scenario("uarm2-full-game", [*short, "plant.coulomb=0.1", "sensors.encoder_counts=4096"])
+    other = load_scenario("uarm2-full-game", [*short, "controller.gamma=5"])
+    assert design_inputs(base) == design_inputs(variant) != design_inputs(other)
+    design = build_design(base)
+    shared = build_experiment(variant, design=design)
+    assert shared.synthesis is design.synthesis and shared.truth.arms[0].coulomb == (0.1,) * 3
+    with pytest.raises(ValueError, match="another system, task, controller"):
+        build_experiment(other, design=design)
+
+
+def test_reproduce_designs_each_case_once_for_all_its_variants(monkeypatch):
+    """The diagnostics re-run the reference case with other friction levels and the underactuated cases with
+    other sensors and passive-joint friction: one design (path check and synthesis) per case serves them all."""
+    import coopmanip.experiments.reproduce as reproduce_module
+
+    made = []
+    real = reproduce_module.build_design
+
+    def counting(scenario, **kw):
+        made.append(scenario.name)
+        return real(scenario, **kw)
+
+    monkeypatch.setattr(reproduce_module, "build_design", counting)
+    rep = reproduce_module.reproduce(cases=["uarm2-full-game"], quick=True, overrides=["simulation.duration=0.2"])
+    assert rep.diagnostics is not None and set(rep.diagnostics.separability) == {
+        "L2_x/compensated", "E_tau/compensated", "L2_x/residual", "E_tau/residual"}  # two more runs of the case
+    assert made[0] == "uarm2-full-game" and len(made) == len(set(made)), made  # the others' studies alike

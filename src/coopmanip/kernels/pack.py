@@ -92,8 +92,10 @@ def pack_sensors(sigmas, seeds, model=(0.0, 0.0, 0.0)) -> SensorArrays:
     model = np.broadcast_to(np.asarray(model, dtype=float).reshape(-1, 3), (sigmas.shape[0], 3))
     if np.any(model < 0) or np.any(model[:, 1:] > 1):
         raise ValueError("sensors: encoder step must be ≥ 0 and filter coefficients in [0, 1]")
-    return SensorArrays(*(np.ascontiguousarray(sigmas[:, k]) for k in range(3)), np.ascontiguousarray(seeds),
-                        *(np.ascontiguousarray(model[:, k]) for k in range(3)))
+    # copies, never views of the read-only broadcast: one lane and a block of lanes then have the same array
+    # types, so the closed loop is compiled once for single runs and campaigns (not once per writeability)
+    return SensorArrays(*(np.array(sigmas[:, k]) for k in range(3)), np.array(seeds),
+                        *(np.array(model[:, k]) for k in range(3)))
 
 
 def pack_fault_lanes(faults: Sequence[ActuatorFault | None], switch_times: Sequence[float], dt: float) -> FaultArrays:

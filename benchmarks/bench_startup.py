@@ -1,0 +1,100 @@
+"""Start-up and small commands end to end: warm ``coopmanip reproduce`` and a warm planar run (a script; nothing
+here is asserted).
+
+    python benchmarks/bench_startup.py --baseline /tmp/baseline/src          # both targets, HEAD and a baseline
+    python benchmarks/bench_startup.py --repeat 3 --skip-reproduce           # the planar run only
+    python benchmarks/bench_startup.py --cold                                # + a cold compile (minutes)
+
+Each command runs in a fresh process (``python -m coopmanip.cli``) with ``PYTHONPATH`` set to the source tree
+measured: this checkout's ``src`` and, with ``--baseline``, another tree (e.g. ``git archive`` of the commit
+before a change, extracted with its ``__pycache__`` copied so that both load compiled kernels). Runs alternate
+between the trees, so a busy shared machine slows both alike. Reported per run: the wall time, the CPU time of
+the command and the children it waited for (figure workers included), and the load average at the start.
+
+Targets: warm ``coopmanip reproduce`` ≤ 15 s; warm ``coopmanip run uarm2-full-game --out D --no-figures``
+≤ 1.5 s. ``--cold`` runs the planar command once with an empty numba cache (``NUMBA_CACHE_DIR``) to measure
+the one-time compilation (and show the compile line).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parents[1] / "src"
+TARGETS = {"reproduce": 15.0, "run": 1.5}
+
+
+def machine() -> str:
+    return f"{platform.machine()} · {os.cpu_count()} logical CPUs · Python {platform.python_version()}"
+
+
+def timed(src: Path, args: list[str], *, env_extra: dict[str, str] | None = None) -> tuple[float, float, str]:
+    """``(wall s, CPU s, stderr)`` of ``python -m coopmanip.cli ARGS`` on the tree ``src``."""
+    env = {**os.environ, "PYTHONPATH": str(src), **(env_extra or {})}
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.perf_counter()
+    done = subprocess.run([sys.executable, "-m", "coopmanip.cli", *args], env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if done.returncode not in (0, 1):
+        raise SystemExit(f"{' '.join(args)} on {src}: exit {done.returncode}\n{done.stderr[-2000:]}")
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu, done.stderr
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--baseline", type=Path, default=None, help="another source tree (its src/) to time alike")
+    ap.add_argument("--repeat", type=int, default=3, help="runs of the planar command per tree (default 3)")
+    ap.add_argument("--skip-reproduce", action="store_true", help="only the planar run")
+    ap.add_argument("--cold", action="store_true", help="also time one planar run with an empty numba cache")
+    args = ap.parse_args()
+    trees = {"this checkout": HERE} | ({"baseline": args.baseline.resolve()} if args.baseline else {})
+    print(f"machine: {machine()}")
+    work = Path(tempfile.mkdtemp(prefix="bench-startup-"))
+    try:
+        run_args = ["run", "uarm2-full-game", "--out", str(work / "run"), "--no-figures", "--force", "-q"]
+        for name, src in trees.items():  # warm-up: kernels loaded once, caches (path check, LPV) filled
+            timed(src, run_args)
+        print(f"\ncoopmanip run uarm2-full-game --no-figures (warm; target ≤ {TARGETS['run']} s)")
+        results: dict[str, list[tuple[float, float, float]]] = {n: [] for n in trees}
+        for _ in range(args.repeat):
+            for name, src in trees.items():
+                load = os.getloadavg()[0]
+                wall, cpu, _ = timed(src, run_args)
+                results[name].append((wall, cpu, load))
+        for name, rows in results.items():
+            print(f"  {name:14s} " + "; ".join(f"{w:.2f} s wall, {c:.2f} s CPU (load {ld:.1f})" for w, c, ld in rows)
+                  + f"  → best {min(w for w, _, _ in rows):.2f} s wall, {min(c for _, c, _ in rows):.2f} s CPU")
+        if not args.skip_reproduce:
+            print(f"\ncoopmanip reproduce (warm: the LPV and path caches filled by a first run; target ≤ "
+                  f"{TARGETS['reproduce']} s)")
+            for name, src in trees.items():
+                timed(src, ["reproduce", "--out", str(work / f"rep-{len(name)}"), "--force", "-q"])  # warm-up
+            for name, src in trees.items():
+                load = os.getloadavg()[0]
+                wall, cpu, _ = timed(src, ["reproduce", "--out", str(work / "rep"), "--force", "-q"])
+                print(f"  {name:14s} {wall:.1f} s wall, {cpu:.1f} s CPU (load {load:.1f})")
+        if args.cold:
+            print("\ncold: coopmanip run uarm2-full-game with an empty numba cache (one-time compilation)")
+            for name, src in trees.items():
+                cache = work / f"numba-{len(name)}"
+                load = os.getloadavg()[0]
+                wall, cpu, err = timed(src, run_args[:-1], env_extra={"NUMBA_CACHE_DIR": str(cache)})
+                line = next((ln for ln in err.splitlines() if "compiling" in ln), "(no compile line)")
+                print(f"  {name:14s} {wall:.1f} s wall, {cpu:.1f} s CPU (load {load:.1f}); {line.strip()}")
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
