@@ -9,7 +9,8 @@ Each command runs in a fresh process (``python -m coopmanip.cli``) with ``PYTHON
 measured: this checkout's ``src`` and, with ``--baseline``, another tree (e.g. ``git archive`` of the commit
 before a change, extracted with its ``__pycache__`` copied so that both load compiled kernels). Runs alternate
 between the trees, so a busy shared machine slows both alike. Reported per run: the wall time, the CPU time of
-the command and the children it waited for (figure workers included), and the load average at the start.
+the command's own process (``reproduce``'s figure workers are children of a fork server and are not counted:
+their share is the figure time the old code spent in its one process), and the load average at the start.
 
 Targets: warm ``coopmanip reproduce`` ≤ 15 s; warm ``coopmanip run uarm2-full-game --out D --no-figures``
 ≤ 1.5 s. ``--cold`` runs the planar command once with an empty numba cache (``NUMBA_CACHE_DIR``) to measure

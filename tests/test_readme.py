@@ -48,6 +48,9 @@ def test_every_spec_section_the_readme_cites_exists():
     headings = {int(n) for n in re.findall(r"^## (\d+)\. ", SPEC.read_text(encoding="utf-8"), flags=re.M)}
     assert {1, 2, 5, 6, 7} <= cited  # the citations this check is about (spatial systems, the rig, faults)
     assert cited <= headings, f"README cites SPEC §{sorted(cited - headings)}, which docs/SPEC.md lacks"
+    code = Path(__file__).parents[1] / "src" / "coopmanip"
+    in_code = set().union(*(_cited_sections(f.read_text(encoding="utf-8")) for f in code.rglob("*.py")))
+    assert in_code <= headings, f"the code cites SPEC §{sorted(in_code - headings)}, which docs/SPEC.md lacks"
 
 
 def test_the_citation_reader_reads_lists():

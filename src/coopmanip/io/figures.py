@@ -501,7 +501,8 @@ def render_all(jobs: Sequence[tuple[Callable, tuple, dict]], *, workers: int | N
 
     methods = multiprocessing.get_all_start_methods()
     context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_quiet_worker) as pool:
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_quiet_worker)
+    try:
         futures = [pool.submit(_render, job) for job in jobs]
         out = []
         for future in futures:
@@ -509,4 +510,8 @@ def render_all(jobs: Sequence[tuple[Callable, tuple, dict]], *, workers: int | N
                 out.append(future.result())
             except Exception as err:  # noqa: BLE001
                 out.append(err)
-        return out
+    except BaseException:  # Ctrl-C, SIGTERM: drop the jobs not started, let the running ones finish, unwind
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+    return out
