@@ -540,7 +540,9 @@ def test_an_edited_synthesis_cache_entry_is_solved_again_with_one_warning(tmp_pa
     assert gamma.search(again)[0] == gamma.search(first)[0]
     code, hit, err = cli(argv)
     assert code == 0 and err == "" and gamma.search(hit)[0] == gamma.search(first)[0]
-    assert sorted(p.suffix for p in cache.iterdir()) == [".json", ".npz"]  # rewritten in place, no temporary
+    entries = list(cache.iterdir())  # the LPV entry rewritten in place, no temporary (the path checks' beside it)
+    assert sorted(p.suffix for p in entries if p.name.startswith("lpv-")) == [".json", ".npz"]
+    assert all(p.name.startswith(("lpv-", "path-")) for p in entries), entries
 
 
 # --- what a new user tries ----------------------------------------------------------------------------

@@ -313,4 +313,4 @@ def test_bad_weights_give_one_line_naming_the_field(override, expected, tmp_path
         build_design(load_scenario("ur5e-full-lpv", [override]), cache_dir=tmp_path)
     assert len(err.value.lines) == 1, err.value.lines
     assert expected in str(err.value)
-    assert not any(tmp_path.iterdir())  # refused before any synthesis
+    assert not any(tmp_path.glob("lpv-*"))  # refused before any synthesis (the path check's entry may be there)

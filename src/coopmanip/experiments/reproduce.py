@@ -12,6 +12,7 @@ run keeps its full length, so the indexes stay comparable with the paper's.
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -186,8 +187,15 @@ class Reproduction:
 
 def case_overrides(name: str, *, quick: bool, overrides: Sequence[str]) -> list[str]:
     """The overrides one case runs with: ``--quick``'s for its controller kind, then the user's."""
-    kind = load_scenario(name).controller.kind
+    kind = _bundled_kind(name) if quick else None
     return [*(QUICK_OVERRIDES.get(kind, ()) if quick else ()), *overrides]
+
+
+@functools.cache
+def _bundled_kind(name: str) -> str:
+    """The controller kind of the bundled case ``name`` (read once: a reproduction asks for each case's
+    overrides dozens of times)."""
+    return load_scenario(name).controller.kind
 
 
 def check_cases(*, cases: Sequence[str] = PAPER_CASE_NAMES, quick: bool = False, overrides: Sequence[str] = ()) -> None:
