@@ -38,12 +38,34 @@ from coopmanip.model.interface import KinematicsError
 from coopmanip.model.spatial_chain import SpatialChain, has_spatial_chain
 from coopmanip.model.system import CooperativeSystem, chain_terms, joint_state
 
-__all__ = ["SimulationError", "ActuatorFault", "first_control_step", "NEVER", "PlantState", "Accelerations",
+__all__ = ["SimulationError", "STATUS_OK", "STATUS_UNREACHABLE", "STATUS_NONFINITE", "STATUS_SPEED", "ActuatorFault", "first_control_step", "NEVER", "PlantState", "Accelerations",
            "constrained_dynamics", "actuator_torque", "Plant", "WindowedSineDisturbance"]
 
 
+#: Why a run stopped (:attr:`SimulationError.status`, the ``status`` column of a campaign's results): finished, a
+#: grasp out of reach or a singular arm, a non-finite state, a joint speed beyond the divergence limit.
+STATUS_OK, STATUS_UNREACHABLE, STATUS_NONFINITE, STATUS_SPEED = 0, 1, 2, 3
+
+
 class SimulationError(RuntimeError):
-    """The simulation cannot go on: a non-finite or diverging state, or a pose out of reach."""
+    """The simulation cannot go on: a non-finite or diverging state, or a pose out of reach.
+
+    ``status`` is why (:data:`STATUS_UNREACHABLE`, :data:`STATUS_NONFINITE`, :data:`STATUS_SPEED`; ``None`` for
+    a run refused before it starts) and ``time`` the simulated time it stopped at (s; ``None`` likewise); both
+    survive pickling (a campaign's worker processes).
+    """
+
+    def __init__(self, message: str, *, status: int | None = None, time: float | None = None):
+        super().__init__(message)
+        self.status = None if status is None else int(status)
+        self.time = None if time is None else float(time)
+
+    def __reduce__(self):
+        return _simulation_error, (str(self), self.status, self.time)
+
+
+def _simulation_error(message: str, status: int | None, time: float | None) -> SimulationError:
+    return SimulationError(message, status=status, time=time)
 
 
 @dataclass(frozen=True)
@@ -244,7 +266,7 @@ class Plant:
         try:
             return joint_state(self.system, x_o, dx_o, q_near=q_near)
         except KinematicsError as err:
-            raise SimulationError(f"t = {t:.4f} s: {err}") from None
+            raise SimulationError(f"t = {t:.4f} s: {err}", status=STATUS_UNREACHABLE, time=t) from None
 
     def _rate(self, t, x_o, dx_o, q_near, tau, joints=None):
         q, dq = self._joints(t, x_o, dx_o, q_near) if joints is None else joints
@@ -333,16 +355,18 @@ class Plant:
                     q4, B4, _ = stages
                     stages = chain.stage_joints(5, h, rk, rk[10], q4, B4, c, 0.0)
             except KinematicsError as err:
-                raise SimulationError(f"t = {t_k:.4f} s: {err}") from None
+                raise SimulationError(f"t = {t_k:.4f} s: {err}", status=STATUS_UNREACHABLE, time=t_k) from None
             t = t + h
             if stages is None:
-                raise SimulationError(f"t = {t_k:.4f} s: the state is not finite; the run diverged")
+                raise SimulationError(f"t = {t_k:.4f} s: the state is not finite; the run diverged", status=STATUS_NONFINITE,
+                                      time=t_k)
             q, dq, J = stages
             rk[0], rk[1] = rk[6], rk[7]
         x, v = rk[0].copy(), rk[1].copy()
         if np.abs(dq).max() > self.max_speed or np.abs(v).max() > self.max_speed:
             raise SimulationError(
-                f"t = {t:.4f} s: joint speed {np.abs(dq).max():.3g} exceeds {self.max_speed:g}; the run diverged"
+                f"t = {t:.4f} s: joint speed {np.abs(dq).max():.3g} exceeds {self.max_speed:g}; the run diverged",
+                status=STATUS_SPEED, time=t,
             )
         return PlantState(t, x, v, q, dq, _Held(chain, J))
 
@@ -367,10 +391,12 @@ class Plant:
             v = v + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
             t = t + h
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(v))):
-            raise SimulationError(f"t = {t:.4f} s: the state is not finite; the run diverged")
+            raise SimulationError(f"t = {t:.4f} s: the state is not finite; the run diverged", status=STATUS_NONFINITE,
+                                  time=t)
         q, dq = self._joints(t, x, v, q)
         if np.abs(dq).max() > self.max_speed or np.abs(v).max() > self.max_speed:
             raise SimulationError(
-                f"t = {t:.4f} s: joint speed {np.abs(dq).max():.3g} exceeds {self.max_speed:g}; the run diverged"
+                f"t = {t:.4f} s: joint speed {np.abs(dq).max():.3g} exceeds {self.max_speed:g}; the run diverged",
+                status=STATUS_SPEED, time=t,
             )
         return PlantState(t, x, v, q, dq)

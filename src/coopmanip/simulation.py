@@ -314,7 +314,8 @@ def _simulate_compiled(plant, controller, steps, sensors, sensor_model, seed, pr
               out, rec, faults, recovery)
     status, k = int(out.status[0]), int(out.fail_step[0])
     if status != 0:
-        raise SimulationError(f"t = {k * dt:.4f} s: {STATUS_TEXT.get(status, 'unknown failure')}; the run diverged")
+        raise SimulationError(f"t = {k * dt:.4f} s: {STATUS_TEXT.get(status, 'unknown failure')}; the run diverged",
+                              status=status, time=k * dt)
     if progress is not None:
         progress(steps * dt)
     t = np.arange(N) * dt

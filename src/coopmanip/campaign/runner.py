@@ -743,17 +743,49 @@ def _own_backend(workers: int | None, scheduler) -> Iterator[Any]:
     if not isinstance(scheduler, str):
         raise CampaignError(f"scheduler: expected 'tcp://host:port', 'inline' or a distributed.Client, got "
                             f"{type(scheduler).__name__}")
-    try:
-        client = Client(scheduler, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
-    except (OSError, TimeoutError, ValueError) as err:
-        reason = str(err).splitlines()[0] if str(err) else type(err).__name__
-        raise CampaignError(f"scheduler {scheduler}: cannot connect within {CONNECT_TIMEOUT_S:g} s ({reason})") \
-            from None
+    client = _connect(scheduler)
     try:
         yield client
     finally:
         with contextlib.suppress(*_dask_losses()):  # a lost scheduler cannot be told goodbye
             client.close(timeout=CONNECT_TIMEOUT_S)
+
+
+def _connect(scheduler: str):
+    """A ``distributed.Client`` of the scheduler at ``scheduler`` (:func:`scheduler_address`), or
+    :class:`CampaignError`: the address is tried with a plain socket first, so a refused connection or an unknown
+    host is told at once; a failed Client is closed here (no traceback later from its ``__del__``)."""
+    import socket
+    import sys
+
+    from distributed import Client
+
+    host, port = scheduler_address(scheduler)
+    where = f"scheduler {_quoted(scheduler)}"
+
+    def refused(reason: str) -> CampaignError:
+        return CampaignError(f"{where}: cannot connect within {CONNECT_TIMEOUT_S:g} s ({reason}); is a Dask "
+                             f"scheduler running there? (or leave --scheduler out to run on this machine)")
+
+    try:
+        socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
+    except socket.gaierror as err:
+        raise refused(f"unknown host {host!r}: {err.strerror or err}") from None
+    except OSError as err:
+        raise refused(err.strerror or type(err).__name__) from None
+    hook = sys.unraisablehook  # a Client whose start failed closes itself in __del__, waiting 10 s: not here
+    sys.unraisablehook = lambda info: None if isinstance(info.object, Client) or "Client.__del__" in str(
+        getattr(info, "object", "")) else hook(info)
+    try:
+        return Client(scheduler, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+    except (OSError, TimeoutError, ValueError, TypeError) as err:
+        reason = str(err).splitlines()[0][:200] if str(err) else type(err).__name__
+        raise refused(reason) from None
+    finally:
+        import gc
+
+        gc.collect()
+        sys.unraisablehook = hook
 
 
 def _chunk_failed(c: int, a: int, b: int, retries: int, err: BaseException) -> CampaignError:
@@ -899,6 +931,49 @@ def check_options(samples, chunk_size, seed, workers, scheduler=None) -> None:
                             f"a few hundred MB), got {workers!r}")
     if workers is not None and scheduler is not None:
         raise CampaignError("workers: sets the size of a local cluster; leave it out with a scheduler")
+    if isinstance(scheduler, str):
+        scheduler_address(scheduler)
+
+
+#: Longest piece of a user's value quoted in an error line.
+_QUOTE = 60
+
+
+def _quoted(value: str) -> str:
+    """A user's text as an error line quotes it: as typed if printable (else its ``repr``), cut to :data:`_QUOTE`
+    characters (the line stays one short line)."""
+    text = value if value.isprintable() and value.strip() == value and value else repr(value)
+    return text if len(text) <= _QUOTE else text[: _QUOTE - 1] + "…"
+
+
+def scheduler_address(scheduler: str) -> tuple[str, int] | None:
+    """``(host, port)`` of a ``--scheduler`` address ``tcp://HOST:PORT`` (or ``HOST:PORT``); ``None`` for
+    ``"inline"``. :class:`CampaignError` naming the address and what is wrong, before anything connects: the
+    command line reaches a Dask scheduler over plain TCP (a ``tls://`` cluster needs its certificates, given
+    through a ``distributed.Client`` made with its ``Security``, passed as ``scheduler``)."""
+    if scheduler == "inline":
+        return None
+    where = f"scheduler {_quoted(scheduler)}"
+    scheme, sep, rest = scheduler.partition("://")
+    if not sep:
+        scheme, rest = "tcp", scheduler
+    if scheme != "tcp":
+        extra = (" needs TLS certificates: from Python, pass run_campaign a distributed.Client made with the "
+                 "cluster's Security" if scheme == "tls" else "")
+        raise CampaignError(f"{where}: the {scheme!r} protocol{extra or ' is not supported'}; give "
+                            f"tcp://HOST:PORT (or 'inline')")
+    from urllib.parse import urlsplit
+
+    try:
+        parts = urlsplit("tcp://" + rest)
+        host, port = parts.hostname, parts.port
+    except ValueError as err:
+        raise CampaignError(f"{where}: {err}; give tcp://HOST:PORT with a port in 1 … 65535") from None
+    if not host or port is None or not 1 <= port <= 65535 or parts.path or parts.query or parts.fragment \
+            or parts.username is not None:
+        raise CampaignError(f"{where}: not an address tcp://HOST:PORT (a host and a port in 1 … 65535), "
+                            f"e.g. tcp://127.0.0.1:8786, or 'inline'")
+    return host, port
 
 
 def run_campaign(

@@ -81,9 +81,6 @@ PLANAR_ONLY_FIELDS = ("grasp_rx", "grasp_ry", "grasp_beta")
 #: Names of the error coordinates in the ρ/ν columns, by object DOF.
 RATIO_NAMES = {3: ("x", "y", "phi"), 6: ("x", "y", "z", "roll", "pitch", "yaw")}
 
-#: Status codes of results.parquet (the batched path's, :mod:`coopmanip.campaign.runner`).
-_STATUS_UNREACHABLE, _STATUS_NON_FINITE, _STATUS_SPEED = 1, 2, 3
-_FAIL_TIME = re.compile(r"^t = ([0-9.eE+-]+) s:")
 
 
 def check_spatial_uncertainty(spec: UncertaintySpec, *, source: str = "uncertainty") -> None:
@@ -349,13 +346,12 @@ def perturbed_plant(job: SampleJob, row: Mapping[str, Any]) -> Plant:
     return Plant(system, disturbance=disturbance, substeps=job.horizon.substeps, max_speed=job.horizon.max_speed)
 
 
-def _failure(err: SimulationError, dt: float) -> tuple[int, float]:
-    text = str(err)
-    match = _FAIL_TIME.match(text)
-    t = float(match.group(1)) if match else math.nan
-    status = _STATUS_NON_FINITE if "not finite" in text else _STATUS_SPEED if "exceeds" in text else \
-        _STATUS_UNREACHABLE
-    return status, t
+def _failure(err: SimulationError) -> tuple[int, float]:
+    """The ``status`` and ``fail_time`` columns of a sample whose run stopped (:class:`SimulationError`'s fields);
+    an error without a status (a run refused before it starts) is not a sample's outcome: raised again."""
+    if err.status is None:
+        raise err
+    return err.status, math.nan if err.time is None else err.time
 
 
 def _row_indexes(job: SampleJob, arrays: Mapping[str, np.ndarray]) -> dict[str, float]:
@@ -409,7 +405,7 @@ def run_sample_chunk(job: SampleJob, start: int, stop: int) -> pa.Table:
                             sensors=SensorNoise(q=q, dq=dq, h=h), sensor_model=job.sensor_model,
                             seed=int(row["noise_seed"]), engine="reference")
         except SimulationError as err:
-            status, t_fail = _failure(err, job.dt)
+            status, t_fail = _failure(err)
             cols["status"].append(status)
             cols["fail_time"].append(t_fail)
             for key in index_names:

@@ -15,6 +15,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from coopmanip.plant import STATUS_NONFINITE, STATUS_OK, STATUS_SPEED, STATUS_UNREACHABLE  # SimulationError.status
+
 __all__ = [
     "SystemArrays",
     "LawArrays",
@@ -42,7 +44,6 @@ __all__ = [
 LAW_COMPUTED_TORQUE, LAW_GAME, LAW_LPV = 0, 1, 2
 BASIS_PAPER, BASIS_CONSTANT, BASIS_AFFINE = 0, 1, 2
 
-STATUS_OK, STATUS_UNREACHABLE, STATUS_NONFINITE, STATUS_SPEED = 0, 1, 2, 3
 #: What each failure status means, for error messages and campaign tables.
 STATUS_TEXT = {
     STATUS_UNREACHABLE: "a grasp left the workspace (or an arm became singular)",
