@@ -46,7 +46,9 @@ def add_campaign_parser(subparsers) -> argparse.ArgumentParser:
                    help="run on a local Dask cluster of N worker processes (default: this process, every core)")
     p.add_argument("--scheduler", default=None, metavar="ADDR",
                    help="address of a running Dask scheduler, e.g. tcp://host:8786; 'inline' runs in this process")
-    p.add_argument("--chunk-size", type=int, default=64, metavar="K", help="samples per task (default 64)")
+    p.add_argument("--chunk-size", type=int, default=None, metavar="K",
+                   help="samples per task (default: a resumed campaign's own, else a share for every worker, at "
+                        "most 64; one sample per task for spatial scenarios)")
     p.add_argument("--compare", nargs="+", default=[], metavar="SCENARIO",
                    help="more scenarios to run on the same draws, compared sample by sample with the first")
     p.add_argument("--seed", type=int, default=None, metavar="S", help="campaign seed (default: the scenario's)")

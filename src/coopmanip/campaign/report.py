@@ -4,8 +4,10 @@ For each index the summary gives, over the samples that finished, the mean, stan
 deviation, 5th/50th/95th percentiles and the worst case (the largest value, and the
 sample that reached it, so it can be replayed with
 :func:`coopmanip.campaign.runner.sample_case`); over all samples, the share that
-diverged; over the finished ones, the share that left the quasi-LPV validity set
-(``max |ρ_i|/P_i > 1`` or ``max |ρ̇_i|/ν_i > 1``, paper §4: "P and ν must be checked").
+diverged; for a quasi-LPV controller alone, over the finished ones, the share that left its validity set
+(``max |ρ_i|/P_i > 1`` or ``max |ρ̇_i|/ν_i > 1``, paper §4: "P and ν must be checked"): the design's LMIs
+certify its H∞ level only there. Another law (game theory, computed torque, hybrid) has no such set, and its
+summary reports no ρ/ν validity (:func:`reports_validity`; the ratio columns stay in ``results.parquet``).
 
 Files (all written atomically, figures on their own Agg canvas):
 
@@ -35,6 +37,9 @@ __all__ = [
     "REPORT_INDEXES",
     "SUMMARY_COLUMNS",
     "STATUS_NAMES",
+    "QUASI_LPV_LAW",
+    "VALIDITY_INDEXES",
+    "reports_validity",
     "summarize",
     "write_report",
     "compare",
@@ -85,21 +90,49 @@ def _columns(table: pa.Table) -> dict[str, np.ndarray]:
     return out
 
 
-def summarize(table: pa.Table) -> dict[str, Any]:
-    """Distribution of every index of a campaign's results (module docstring)."""
+#: The position law whose design holds on a validity set (the quasi-LPV law: its LMIs, eqs. (17)–(19), are
+#: solved for ρ ∈ P and |ρ̇| ≤ ν, paper §4): the ρ/ν validity of a campaign is reported for it alone.
+QUASI_LPV_LAW = "LpvLaw"
+#: Index columns that measure the ρ/ν validity (fractions of P and ν), reported for a quasi-LPV law only.
+VALIDITY_INDEXES = ("rho_ratio_max", "rate_ratio_max")
+
+
+def reports_validity(law: str | None) -> bool:
+    """Whether a campaign of the position law named ``law`` (its class name) reports ρ/ν validity: only a
+    quasi-LPV design has a validity set; for any other law the ratios measure nothing it relies on."""
+    return law == QUASI_LPV_LAW
+
+
+def summarize(table: pa.Table, *, law: str | None = None) -> dict[str, Any]:
+    """Distribution of every index of a campaign's results (module docstring); ``law``: the position law's class
+    name, ρ/ν validity (``lpv_violation_share``, the ratio indexes) given only for a quasi-LPV law
+    (:func:`reports_validity`), ``None`` otherwise."""
     c = _columns(table)
     n = int(c["sample"].size)
     finished = c["status"] == 0
     k = int(finished.sum())
     counts = {name: int((c["status"] == code).sum()) for code, name in STATUS_NAMES.items()}
+    validity = reports_validity(law)
+    names = [name for name in REPORT_INDEXES if validity or name not in VALIDITY_INDEXES]
     return {
         "samples_run": n,
         "finished": k,
         "diverged_share": (n - k) / n if n else None,
         "status_counts": counts,
-        "lpv_violation_share": float((~c["lpv_valid"][finished]).mean()) if k else None,
-        "indexes": {name: {**_stats(c[name], c["sample"]), "unit": unit} for name, unit in REPORT_INDEXES.items()},
+        "lpv_violation_share": float((~c["lpv_valid"][finished]).mean()) if k and validity else None,
+        "indexes": {name: {**_stats(c[name], c["sample"]), "unit": REPORT_INDEXES[name]} for name in names},
     }
+
+
+def _validity_line(summary: Mapping[str, Any]) -> str:
+    """What the summary says of the ρ/ν validity set (module docstring)."""
+    if not reports_validity(summary.get("controller")):
+        return (f"- ρ/ν validity: not applicable; the {summary.get('controller')} position law has no validity "
+                "set (only the quasi-LPV design's LMIs are solved on a set ρ ∈ P, |ρ̇| ≤ ν)")
+    return (f"- left the quasi-LPV validity set (max |ρ|/P > 1 or max |ρ̇|/ν > 1): "
+            f"{_pct(summary['lpv_violation_share'])} of the finished samples: the design's LMIs (eqs. 17–19) "
+            "certify its H∞ level only while ρ stays in P and |ρ̇| within ν, so these samples ran outside that "
+            "guarantee")
 
 
 # --- files ------------------------------------------------------------------------------------
@@ -133,8 +166,7 @@ def _fmt(v) -> str:
     return f"{v:.4g}"
 
 
-def _index_figures(data: Mapping[str, np.ndarray], out: Path, title: str) -> list[Path]:
-    names = list(REPORT_INDEXES)
+def _index_figures(data: Mapping[str, np.ndarray], out: Path, title: str, names: list[str]) -> list[Path]:
     fig, axes = _figure(3, 2, (11, 6))
     for ax, name in zip(axes, names):
         v = data[name][np.isfinite(data[name])]
@@ -209,7 +241,7 @@ def write_report(out_dir: Path | str, summary: Mapping[str, Any], *, title: str 
     out_dir = Path(out_dir)
     table = pq.read_table(out_dir / "results.parquet")
     data = _columns(table.select(list(SUMMARY_COLUMNS)))
-    paths = _index_figures(data, out_dir / FIGURES_DIR, title)
+    paths = _index_figures(data, out_dir / FIGURES_DIR, title, list(summary["indexes"]))
     fault_figure = _fault_delay_figure(table, out_dir / FIGURES_DIR, title)
     if fault_figure is not None:
         paths.append(fault_figure)
@@ -219,8 +251,7 @@ def write_report(out_dir: Path | str, summary: Mapping[str, Any], *, title: str 
              f"indexes over t_r = {_fmt(s.get('t_r'))} s.", "",
              f"- finished: {s['finished']}; diverged: {_pct(s['diverged_share'])} "
              f"({', '.join(f'{k} {v}' for k, v in s['status_counts'].items() if k != 'finished')})",
-             f"- left the quasi-LPV validity set (max |ρ|/P > 1 or max |ρ̇|/ν > 1): "
-             f"{_pct(s['lpv_violation_share'])} of the finished samples", "",
+             _validity_line(s), "",
              *_stats_table([(_LABELS[k], v) for k, v in s["indexes"].items()]), "",
              "Worst cases can be replayed one by one: `coopmanip.campaign.sample_case(inputs, uncertainty, seed, "
              "sample)`.", "",
@@ -254,8 +285,10 @@ def _paired(base: dict[str, np.ndarray], other: dict[str, np.ndarray]) -> dict[s
     return out
 
 
-def compare(tables: Mapping[str, pa.Table]) -> dict[str, Any]:
-    """Per-controller summaries and paired differences against the first (the baseline)."""
+def compare(tables: Mapping[str, pa.Table], laws: Mapping[str, str] | None = None) -> dict[str, Any]:
+    """Per-controller summaries and paired differences against the first (the baseline); ``laws``: each
+    campaign's position law (class name), for the ρ/ν validity of :func:`summarize`."""
+    laws = laws or {}
     names = list(tables)
     if len(names) < 2:
         raise ValueError("compare: needs at least two campaigns")
@@ -263,16 +296,17 @@ def compare(tables: Mapping[str, pa.Table]) -> dict[str, Any]:
     base = names[0]
     return {
         "baseline": base,
-        "controllers": {n: summarize(t) for n, t in tables.items()},
+        "controllers": {n: summarize(t, law=laws.get(n)) for n, t in tables.items()},
         "paired": {n: _paired(data[base], data[n]) for n in names[1:]},
     }
 
 
-def write_comparison(out_dir: Path | str, results: Mapping[str, Path | str]) -> dict[str, Any]:
+def write_comparison(out_dir: Path | str, results: Mapping[str, Path | str],
+                     laws: Mapping[str, str] | None = None) -> dict[str, Any]:
     """``comparison.json``, ``comparison.md`` and a box-plot figure for campaigns run on the same draws."""
     out_dir = Path(out_dir)
     tables = {n: pq.read_table(p, columns=list(SUMMARY_COLUMNS)) for n, p in results.items()}
-    comp = compare(tables)
+    comp = compare(tables, laws)
     with atomic_file(out_dir / COMPARISON_JSON) as tmp:
         tmp.write_text(json.dumps(_finite(comp), indent=2, allow_nan=False) + "\n", encoding="utf-8")
     base = comp["baseline"]
@@ -292,6 +326,8 @@ def write_comparison(out_dir: Path | str, results: Mapping[str, Path | str]) -> 
               "|---|---|---|---|---|---|---|"]
     for n, p in comp["paired"].items():
         for k in REPORT_INDEXES:
+            if k in VALIDITY_INDEXES and not reports_validity((laws or {}).get(n)):
+                continue
             d = p[k]
             ci = "—" if d["ci95"] is None else f"[{_fmt(d['ci95'][0])}, {_fmt(d['ci95'][1])}]"
             lines.append(f"| {n} | {_md(_LABELS[k])} | {d['n']} | {_fmt(d['mean_diff'])} | {ci} | "

@@ -40,15 +40,18 @@ one sample at a time on the numpy reference engine
 (:mod:`coopmanip.campaign.spatial`, :func:`uses_batched_kernel`), with the same folder,
 chunks, manifest, resume and determinism.
 
-**Where it runs.** By default (no ``workers``, no ``scheduler``, or ``scheduler="inline"``)
-in this process on every core: chunks run on a pool of threads, since the compiled loop
-releases the GIL; nothing to set up, nothing to start. ``workers=N`` starts a local Dask
-cluster of N worker processes (one thread each; a chunk's blocks run one after the other
-in its task so cores are not oversubscribed); ``"tcp://host:port"`` uses a running Dask
-cluster; a ``distributed.Client`` is used as given. A failing chunk is retried
-``retries`` times. Local worker processes are spawned: a script that starts a local
-cluster needs the usual ``if __name__ == "__main__":`` guard. A remote cluster's
-workers need coopmanip installed (tasks are plain values and the module's functions).
+**Where it runs.** By default (no ``scheduler``, or ``scheduler="inline"``) the batched path runs in this
+process: chunks on a pool of threads (``workers`` of them, default every core), since the compiled loop
+releases the GIL; nothing to set up, nothing to start. The per-sample path holds the GIL: it starts a
+local Dask cluster of ``workers`` worker processes (default one per core; one thread each), spawned
+ignoring SIGINT (the command ends them), with their scratch folders in a temporary folder removed at the
+end and the scheduler's HTTP server on a free port. ``"tcp://host:port"`` uses a running Dask cluster
+(:func:`scheduler_address`); a ``distributed.Client`` is used as given. Chunks go to Dask a window at a
+time (two per worker thread). A failing chunk is retried ``retries`` times. Local worker processes are
+spawned: a script that starts a local cluster needs the usual ``if __name__ == "__main__":`` guard. A
+remote cluster's workers need coopmanip installed (tasks are plain values and the module's functions).
+**Chunks.** Without a ``chunk_size`` a campaign takes its folder's (when it resumes one) or
+:func:`default_chunk_size`: every worker a share.
 Only one process may write to a campaign folder at a time.
 """
 
@@ -63,6 +66,7 @@ import math
 import os
 import platform
 import secrets
+import tempfile
 import time
 from dataclasses import dataclass, field
 from importlib import metadata
@@ -133,6 +137,9 @@ __all__ = [
     "MAX_SAMPLES",
     "MAX_CHUNK_SIZE",
     "MAX_CHUNKS",
+    "BATCH_CHUNK",
+    "default_chunk_size",
+    "scheduler_address",
     "campaign_inputs",
     "check_options",
     "chunk_job",
@@ -142,6 +149,8 @@ __all__ = [
     "run_campaign",
     "run_comparison",
     "sample_case",
+    "fault_recoveries",
+    "base_fault",
     "read_results",
     "uses_batched_kernel",
     "horizon_steps",
@@ -401,35 +410,59 @@ def _fault_joints(d, n_q: int) -> list[int]:
     return list(range(int(np.floor(lo)) - 1, top))
 
 
-def _fault_plan(inputs: CampaignInputs, uncertainty: UncertaintySpec):
-    """The base fault ``(t_f, t_detect, joint)`` and the recovery law of each joint that may fail.
+def fault_recoveries(inputs: CampaignInputs, uncertainty: UncertaintySpec) -> dict[int, CooperativeController]:
+    """The recovery controller of every joint (0-based) a campaign's samples may fail, each checked
+    (:func:`coopmanip.controllers.faults.recovery_controller`); empty without a ``[[faults]]`` table.
 
     Refuses ``fault_*`` draws without a ``[[faults]]`` table, and a ``fault_joint`` support
-    that reaches a joint whose failure the theory does not allow (naming the field).
+    that reaches a joint whose failure the theory does not allow (naming the field). Both campaign paths
+    use it: the batched one packs the laws, the per-sample one simulates with them.
     """
     drawn = [k for k in FAULT_FIELDS if getattr(uncertainty, k) is not None]
     if inputs.fault is None:
         if drawn:
             raise CampaignError(f"uncertainty.{drawn[0]}: the scenario has no [[faults]] table; add one (the "
                                 f"draws replace its time, detection delay and joint)")
-        return None, ()
-    from coopmanip.controllers.faults import ControllerSwitch, pack_recovery, recovery_controller
+        return {}
+    from coopmanip.controllers.faults import recovery_controller
 
     n_q = inputs.system.n_q
     joints = [inputs.fault.joint]
     if uncertainty.fault_joint is not None:
         joints = _fault_joints(uncertainty.fault_joint, n_q)
         if not joints or min(joints) < 0 or max(joints) >= n_q:
-            raise CampaignError(f"uncertainty.fault_joint: draws joints {[j + 1 for j in joints]}, but the system "
-                                f"has joints 1 … {n_q} (1-based, arm 1's first)")
-    recoveries: list = [None] * n_q
+            drawn = f"joints {joints[0] + 1} … {joints[-1] + 1}" if joints else "no joint"
+            raise CampaignError(f"uncertainty.fault_joint: draws {drawn}, but the system has joints 1 … {n_q} "
+                                f"(1-based, arm 1's first; a uniform draw's high is excluded)")
+    recoveries = {}
     for j in joints:
         try:
-            after = recovery_controller(inputs.controller, j)
+            recoveries[j] = recovery_controller(inputs.controller, j)
         except SystemError_ as err:
             raise CampaignError(f"uncertainty.fault_joint: joint {j + 1} may be drawn, but {err}") from None
-        recoveries[j] = _own(pack_recovery(inputs.controller, ControllerSwitch(after, 0.0)))
-    return (float(inputs.fault.time), float(inputs.detection_delay), int(inputs.fault.joint)), tuple(recoveries)
+    return recoveries
+
+
+def base_fault(inputs: CampaignInputs) -> tuple[float, float, int] | None:
+    """The scenario's fault as ``(t_f, t_detect, joint)`` (the values :func:`uncertainty.fault_values` replaces
+    with a sample's draws), ``None`` without one."""
+    if inputs.fault is None:
+        return None
+    return float(inputs.fault.time), float(inputs.detection_delay), int(inputs.fault.joint)
+
+
+def _fault_plan(inputs: CampaignInputs, uncertainty: UncertaintySpec):
+    """The base fault ``(t_f, t_detect, joint)`` and the packed recovery law of each joint that may fail
+    (:func:`fault_recoveries`; ``None`` where a joint cannot be drawn)."""
+    recoveries = fault_recoveries(inputs, uncertainty)
+    if inputs.fault is None:
+        return None, ()
+    from coopmanip.controllers.faults import ControllerSwitch, pack_recovery
+
+    packed = [None if j not in recoveries else
+              _own(pack_recovery(inputs.controller, ControllerSwitch(recoveries[j], 0.0)))
+              for j in range(inputs.system.n_q)]
+    return base_fault(inputs), tuple(packed)
 
 
 def simulate_rows(job: ChunkJob, systems: SystemArrays, disturbances: DisturbanceArrays,
@@ -543,13 +576,13 @@ class SampleCase:
 def sample_case(inputs: CampaignInputs, uncertainty: UncertaintySpec, seed: int, sample: int) -> SampleCase:
     """The plant, sensors and noise seed of sample ``sample`` of the campaign ``seed``."""
     if not uses_batched_kernel(inputs):
-        from coopmanip.campaign.spatial import perturbed_plant, sample_job
+        from coopmanip.campaign.spatial import perturbed_plant, sample_job, sample_switch
 
         job = sample_job(inputs, uncertainty, seed)
         row = draw(uncertainty, 1, seed, sample, arms=job.m, joints=job.joints_per_arm).to_pylist()[0]
         q, dq, h = sensor_sigmas(row, job.base_sensors)
         return SampleCase(perturbed_plant(job, row), SensorNoise(q=q, dq=dq, h=h), int(row["noise_seed"]), row,
-                          sensor_model=job.sensor_model)
+                          switch=sample_switch(job, row, {}), sensor_model=job.sensor_model)
     row = draw(uncertainty, 1, seed, sample, arms=inputs.system.m).to_pylist()[0]
     base = inputs.disturbance if inputs.disturbance is not None else _zero_disturbance(inputs.system.n_q)
     system, disturbance = apply(row, inputs.system, base)
@@ -687,15 +720,16 @@ def _assemble(out_dir: Path, n_chunks: int) -> Path:
 
 
 @contextlib.contextmanager
-def _backend(workers: int | None, scheduler, *, in_process_default: bool = True) -> Iterator[Any]:
+def _backend(workers: int | None, scheduler, *, in_process: bool = True) -> Iterator[Any]:
     """``"inline"``, or a ``distributed.Client`` (a local cluster, an address, or the one given).
 
-    With neither ``workers`` nor ``scheduler``: this process (``in_process_default``, the
-    compiled path), else a local cluster of one worker process per core (the per-sample
-    numpy path holds the GIL, so its parallelism is processes).
+    Without a ``scheduler``, the compiled path (``in_process``) runs in this process, on ``workers`` threads
+    (default every core): its loop releases the GIL, so worker processes would only add their start-up (a
+    Python, the imports, the compiled kernels loaded from the cache: seconds each, on the cores the campaign
+    needs). The per-sample numpy path holds the GIL, so its parallelism is processes: a local cluster of
+    ``workers`` (default one per core).
     """
-    if (isinstance(scheduler, str) and scheduler == "inline") or (
-            scheduler is None and workers is None and in_process_default):
+    if (isinstance(scheduler, str) and scheduler == "inline") or (scheduler is None and in_process):
         yield "inline"
         return
     from distributed import Client
@@ -729,16 +763,29 @@ def _own_backend(workers: int | None, scheduler) -> Iterator[Any]:
 
     if scheduler is None:
         n = workers or os.cpu_count() or 1
+        # The workers' scratch folders (their lock files) in a temporary folder of this campaign's, removed when it
+        # ends however it ends (not dask-scratch-space in the shared temporary folder); the scheduler's HTTP
+        # server on a free port (its default, 8787, may be taken: a warning), with no dashboard.
+        import dask
+
+        scratch = tempfile.TemporaryDirectory(prefix="coopmanip-dask-", ignore_cleanup_errors=True)
         try:
-            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                                   silence_logs=logging.ERROR)
-        except RuntimeError as err:
-            raise CampaignError(
-                f"local Dask cluster: cannot start {n} worker processes ({err}); a script must call "
-                f"run_campaign under `if __name__ == \"__main__\":` (workers are spawned), or use scheduler='inline'"
-            ) from None
-        with cluster, Client(cluster, set_as_default=False) as client:
-            yield client
+            try:
+                with _children_ignore_sigint(), dask.config.set({"temporary-directory": scratch.name}):
+                    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+                                           scheduler_kwargs={"dashboard": False}, local_directory=scratch.name,
+                                           silence_logs=logging.ERROR)
+            except RuntimeError as err:
+                raise CampaignError(
+                    f"local Dask cluster: cannot start {n} worker processes ({err}); a script must call "
+                    f"run_campaign under `if __name__ == \"__main__\":` (workers are spawned), or use "
+                    f"scheduler='inline'"
+                ) from None
+            with dask.config.set({"temporary-directory": scratch.name}), cluster, \
+                    Client(cluster, set_as_default=False) as client:
+                yield client
+        finally:
+            scratch.cleanup()
         return
     if not isinstance(scheduler, str):
         raise CampaignError(f"scheduler: expected 'tcp://host:port', 'inline' or a distributed.Client, got "
@@ -749,6 +796,24 @@ def _own_backend(workers: int | None, scheduler) -> Iterator[Any]:
     finally:
         with contextlib.suppress(*_dask_losses()):  # a lost scheduler cannot be told goodbye
             client.close(timeout=CONNECT_TIMEOUT_S)
+
+
+@contextlib.contextmanager
+def _children_ignore_sigint() -> Iterator[None]:
+    """While the local workers are spawned, SIGINT ignored: they inherit it (a Python process keeps an ignored
+    SIGINT), so a Ctrl-C at the terminal, sent to every process of its group, reaches this process alone, which
+    ends the campaign and closes the cluster, instead of a traceback from each worker."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _connect(scheduler: str):
@@ -853,14 +918,26 @@ def _execute(backend, job: ChunkJob, todo: list[tuple[int, int, int]], retries: 
     token = secrets.token_hex(4)
     # The job goes by value in every task (a few tens of kB): no scattered copy whose loss with its worker
     # would cancel every chunk; a chunk whose worker dies is run again by the scheduler from its own task.
-    futures = {client.submit(run_one, job, a, b, key=f"coopmanip-chunk-{token}-{c}", retries=retries, pure=False):
-               (c, a, b) for c, a, b in todo}
-    finished = as_completed(list(futures), loop=client.loop)
+    # Chunks are submitted a window at a time (two per worker thread), so a campaign of many chunks holds few
+    # tasks in memory and in the scheduler, and an interrupted one cancels them at once.
+    window = 2 * _parallelism(None, client)
+    queue = list(reversed(todo))
+    futures: dict = {}
+    finished = as_completed(loop=client.loop)
+
+    def submit(k: int) -> None:
+        for _ in range(min(k, len(queue))):
+            c, a, b = queue.pop()
+            fut = client.submit(run_one, job, a, b, key=f"coopmanip-chunk-{token}-{c}", retries=retries, pure=False)
+            futures[fut] = (c, a, b)
+            finished.add(fut)
+
     try:
+        submit(window)
         while True:
             try:  # only the cluster's part: a chunk's own error, or the loss of the scheduler
                 fut = next(finished)
-                c, a, b = futures[fut]
+                c, a, b = futures.pop(fut)
                 if fut.status == "error":
                     raise _chunk_failed(c, a, b, retries, fut.exception())
                 if fut.status != "finished":  # cancelled: the scheduler, or the connection to it, is gone
@@ -872,11 +949,12 @@ def _execute(backend, job: ChunkJob, todo: list[tuple[int, int, int]], retries: 
                 raise _LostCluster(type(err).__name__) from None
             fut.release()
             on_done(c, a, b, table)
+            submit(1)
     finally:
         with contextlib.suppress(*_dask_losses()):
-            for fut in futures:
-                if not fut.done():
-                    fut.cancel()
+            left = [f for f in futures if not f.done()]
+            if left:
+                client.cancel(left)  # one message, however many
 
 
 class _LostCluster(Exception):
@@ -906,9 +984,31 @@ class CampaignResult:
     elapsed_s: float
 
 
+#: Samples per chunk of the batched path at most (two blocks of lanes): few, large tasks for a large campaign.
+BATCH_CHUNK = 2 * BLOCK
+
+
+def default_chunk_size(samples: int, *, batched: bool, parallel: int) -> int:
+    """The chunk size of a campaign that sets none: every one of ``parallel`` workers (or threads) has a share.
+
+    The per-sample path (seconds per sample) runs one sample per chunk (a task, a file, a step of the progress
+    bar; more only beyond :data:`MAX_CHUNKS` files). The batched path cuts the samples into at least
+    ``parallel`` chunks (when there are as many samples), whole blocks of ``BLOCK`` lanes (a block costs the same however full) once a share
+    reaches one, at most :data:`BATCH_CHUNK`. Results do not depend on it (module docstring).
+    """
+    samples, parallel = max(1, int(samples)), max(1, int(parallel))
+    if not batched:
+        return -(-samples // MAX_CHUNKS)
+    share = max(1, samples // parallel)
+    if share > BLOCK:
+        share = BLOCK * -(-share // BLOCK)
+    return max(1, min(share, BATCH_CHUNK))
+
+
 def check_options(samples, chunk_size, seed, workers, scheduler=None) -> None:
     """The campaign's size and options in range (:data:`MAX_SAMPLES`, :data:`MAX_CHUNK_SIZE`, :data:`MAX_CHUNKS`,
-    4 workers per core); :class:`CampaignError` naming the option."""
+    4 workers per core, the scheduler's address); :class:`CampaignError` naming the option. ``chunk_size``
+    ``None``: chosen by the campaign (:func:`default_chunk_size`)."""
     def whole(v):
         return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
 
@@ -917,9 +1017,9 @@ def check_options(samples, chunk_size, seed, workers, scheduler=None) -> None:
     if samples > MAX_SAMPLES:
         raise CampaignError(f"samples: {samples} is more than {MAX_SAMPLES:.0e} (the summary reads every row into "
                             "memory); split the campaign into several with different seeds")
-    if not whole(chunk_size) or not 1 <= chunk_size <= MAX_CHUNK_SIZE:
+    if chunk_size is not None and (not whole(chunk_size) or not 1 <= chunk_size <= MAX_CHUNK_SIZE):
         raise CampaignError(f"chunk_size: must be a whole number in 1 … {MAX_CHUNK_SIZE}, got {chunk_size!r}")
-    if -(-samples // chunk_size) > MAX_CHUNKS:
+    if chunk_size is not None and -(-samples // chunk_size) > MAX_CHUNKS:
         raise CampaignError(f"chunk_size: {samples} samples in chunks of {chunk_size} make "
                             f"{-(-samples // chunk_size)} chunk files, more than {MAX_CHUNKS}; use a chunk size of "
                             f"at least {-(-samples // MAX_CHUNKS)}")
@@ -983,7 +1083,7 @@ def run_campaign(
     samples: int,
     seed: int,
     out_dir: Path | str,
-    chunk_size: int = 64,
+    chunk_size: int | None = None,
     workers: int | None = None,
     scheduler=None,
     progress: Callable[[int, int], None] | None = None,
@@ -992,7 +1092,8 @@ def run_campaign(
 ) -> CampaignResult:
     """Run (or resume) a campaign into ``out_dir``; see the module docstring.
 
-    ``progress(done, total)`` is called with sample counts as chunks finish. With
+    ``chunk_size`` ``None``: the folder's own when it resumes a campaign, else :func:`default_chunk_size` for
+    the workers at hand. ``progress(done, total)`` is called with sample counts as chunks finish. With
     ``report`` the figures and ``summary.md`` are written too
     (:func:`coopmanip.campaign.report.write_report`). Raises :class:`CampaignError`.
     """
@@ -1004,10 +1105,14 @@ def run_campaign(
         raise UncertaintyError("uncertainty: expected an UncertaintySpec (parse_uncertainty)")
     _check_name(inputs.name)
     job = _job(inputs, uncertainty, seed)
-    manifest = _manifest(inputs, job, uncertainty, int(samples), int(chunk_size))
-    chunks = [(c, a, min(a + chunk_size, samples)) for c, a in enumerate(range(0, samples, chunk_size))]
     with _claim(Path(out_dir)) as out_dir:
+        if chunk_size is None:
+            chunk_size = _resumed_chunk_size(out_dir) or default_chunk_size(
+                samples, batched=isinstance(job, ChunkJob), parallel=_parallelism(workers, scheduler))
+        manifest = _manifest(inputs, job, uncertainty, int(samples), int(chunk_size))
+        chunks = [(c, a, min(a + chunk_size, samples)) for c, a in enumerate(range(0, samples, chunk_size))]
         fresh = _check_folder(out_dir, manifest)
+        _check_writable(out_dir)
         manifest_path, chunk_dir = out_dir / MANIFEST_FILE, out_dir / CHUNKS_DIR
         skipped = () if fresh else tuple(c for c, a, b in chunks if _complete(_chunk_path(out_dir, c), b - a))
         todo = [ch for ch in chunks if ch[0] not in set(skipped)]
@@ -1030,7 +1135,9 @@ def run_campaign(
 
         if todo:
             try:
-                with _backend(workers, scheduler, in_process_default=isinstance(job, ChunkJob)) as backend:
+                with _backend(workers, scheduler, in_process=isinstance(job, ChunkJob)) as backend:
+                    if backend == "inline" and workers is not None and isinstance(job, ChunkJob):
+                        job = dataclasses.replace(job, threads=int(workers))
                     _execute(backend, job, todo, int(retries), on_done)
             except _LostCluster as err:
                 kept = len(chunks) - len(todo) + len(computed)
@@ -1040,7 +1147,8 @@ def run_campaign(
                     f"kept in {out_dir}: run the same command again (with a running scheduler) to resume"
                 ) from None
         results = _assemble(out_dir, len(chunks))
-        summary = report_mod.summarize(pq.read_table(results, columns=list(report_mod.SUMMARY_COLUMNS)))
+        summary = report_mod.summarize(pq.read_table(results, columns=list(report_mod.SUMMARY_COLUMNS)),
+                                       law=manifest["inputs"]["law"])
         summary = {"name": inputs.name, "format": FORMAT, "seed": job.seed, "samples": samples, "t_r": job.t_r,
                    "controller": manifest["inputs"]["law"], "uncertainty": manifest["uncertainty"], **summary,
                    "versions": manifest["versions"]}
@@ -1049,6 +1157,40 @@ def run_campaign(
             report_mod.write_report(out_dir, summary, title=inputs.name)
     return CampaignResult(out_dir, results, summary, tuple(sorted(computed)), skipped,
                           time.perf_counter() - start_time)
+
+
+def _check_writable(out_dir: Path) -> None:
+    """:class:`CampaignError` unless files can be written in ``out_dir`` (or, before it exists, beside it), told
+    before any sample runs: a probe file is made and removed at once (nothing else is written before the first
+    chunk is done)."""
+    where = out_dir if out_dir.is_dir() else out_dir.parent
+    try:
+        with tempfile.TemporaryFile(dir=where, prefix=".coopmanip-probe-"):
+            pass
+    except OSError as err:
+        raise CampaignError(f"{out_dir}: cannot write there ({err.strerror or type(err).__name__}); choose "
+                            f"another --out") from None
+
+
+def _parallelism(workers: int | None, scheduler) -> int:
+    """How many chunks run at once: the local workers, a given client's worker threads, else this machine's
+    cores (in this process, or a remote cluster whose size is not known before it is reached)."""
+    if workers is not None:
+        return int(workers)
+    if scheduler is not None and not isinstance(scheduler, str):
+        with contextlib.suppress(Exception):  # a client that cannot say: the cores here
+            return max(1, sum(scheduler.nthreads().values()))
+    return os.cpu_count() or 1
+
+
+def _resumed_chunk_size(out_dir: Path) -> int | None:
+    """The chunk size recorded by the campaign ``out_dir`` holds (``None``: none or unreadable; the folder's
+    check says why), so that resuming does not depend on the workers it resumes with."""
+    with contextlib.suppress(OSError, ValueError, AttributeError):
+        size = json.loads((out_dir / MANIFEST_FILE).read_text(encoding="utf-8")).get("chunk_size")
+        if isinstance(size, int) and not isinstance(size, bool) and 1 <= size <= MAX_CHUNK_SIZE:
+            return size
+    return None
 
 
 def _check_name(name: str) -> None:
@@ -1105,7 +1247,7 @@ def run_comparison(
     samples: int,
     seed: int,
     out_dir: Path | str,
-    chunk_size: int = 64,
+    chunk_size: int | None = None,
     workers: int | None = None,
     scheduler=None,
     progress: Callable[[str, int, int], None] | None = None,
@@ -1139,12 +1281,15 @@ def run_comparison(
     results: dict[str, CampaignResult] = {}
     with _claim(Path(out_dir)) as out_dir:
         _check_comparison_folder(out_dir, names)
-        with _backend(workers, scheduler, in_process_default=all(uses_batched_kernel(i) for i in inputs)) as backend:
+        with _backend(workers, scheduler, in_process=all(uses_batched_kernel(i) for i in inputs)) as backend:
+            own = {"workers": workers, "scheduler": None} if backend == "inline" and scheduler is None else \
+                {"workers": None, "scheduler": backend}  # in this process: each campaign on its workers' threads
             for name, inp in zip(names, inputs):
                 cb = None if progress is None else (lambda d, t, _n=name: progress(_n, d, t))
                 results[name] = run_campaign(inp, uncertainty, samples=samples, seed=seed, out_dir=out_dir / name,
-                                             chunk_size=chunk_size, scheduler=backend, progress=cb, retries=retries)
-        comparison = report_mod.write_comparison(out_dir, {n: r.results for n, r in results.items()})
+                                             chunk_size=chunk_size, progress=cb, retries=retries, **own)
+        comparison = report_mod.write_comparison(out_dir, {n: r.results for n, r in results.items()},
+                                                 {n: r.summary["controller"] for n, r in results.items()})
     return ComparisonResult(out_dir, results, comparison)
 
 

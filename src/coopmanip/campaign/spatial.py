@@ -36,6 +36,7 @@ import hashlib
 import json
 import math
 import re
+import threading
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from typing import Any, Mapping, NamedTuple, Sequence
@@ -49,12 +50,13 @@ from coopmanip.campaign.uncertainty import (
     UncertaintySpec,
     apply,
     draw,
+    fault_values,
     sensor_sigmas,
 )
 from coopmanip.experiments.indexes import performance_indexes, tracking_error
 from coopmanip.model.objects import SpatialObject
 from coopmanip.model.system import CooperativeSystem
-from coopmanip.plant import Plant, SimulationError, WindowedSineDisturbance
+from coopmanip.plant import ActuatorFault, Plant, SimulationError, WindowedSineDisturbance
 from coopmanip.simulation import SensorModel, SensorNoise, measured_arrays, simulate
 
 __all__ = [
@@ -69,6 +71,7 @@ __all__ = [
     "apply_spatial",
     "sample_job",
     "perturbed_plant",
+    "sample_switch",
     "run_sample_chunk",
 ]
 
@@ -234,6 +237,10 @@ class SampleJob:
     threads: int | None = None  # unused: one sample runs on one core
     sensor_model: SensorModel = SensorModel()  # encoder resolution and filters, the same in every sample
     measured_indexes: bool = False  # indexes from the measured signals (sensors.indexes_from = "measured")
+    #: the scenario's actuator fault ``(t_f, t_detect, joint)`` (``None``: none) and whether the controller
+    #: switches to the recovery law; the ``fault_*`` draws replace its values per sample
+    fault: tuple[float, float, int] | None = None
+    switch: bool = True
 
     @property
     def m(self) -> int:
@@ -260,7 +267,7 @@ class SampleJob:
         the base noise (resume check): every dataclass field that takes part in equality, recursively."""
         h = hashlib.sha256()
         _digest(h, (self.controller, self.base_system, self.base_disturbance, self.base_sensors, self.steps,
-                    self.r_steps, tuple(self.horizon)))
+                    self.r_steps, tuple(self.horizon), self.fault, self.switch))
         return h.hexdigest()
 
 
@@ -294,12 +301,9 @@ def _digest(h, obj) -> None:
 
 def sample_job(inputs, uncertainty: UncertaintySpec, seed: int) -> SampleJob:
     """The per-sample job of campaign inputs (:class:`coopmanip.campaign.runner.CampaignInputs`)."""
-    from coopmanip.campaign.runner import CampaignError, horizon_steps
+    from coopmanip.campaign.runner import base_fault, fault_recoveries, horizon_steps
 
-    if inputs.fault is not None:
-        raise CampaignError("faults: campaigns over actuator faults run on the compiled planar path; the "
-                            "per-sample path of arms from URDF does not model them yet (a single run does)")
-
+    fault_recoveries(inputs, uncertainty)  # every joint that may fail is one whose failure the theory allows
     ctrl = inputs.controller
     _, steps, r_steps = horizon_steps(inputs)
     system = inputs.system
@@ -311,7 +315,8 @@ def sample_job(inputs, uncertainty: UncertaintySpec, seed: int) -> SampleJob:
                      base_disturbance=inputs.disturbance, base_sensors=(float(s.q), float(s.dq), float(s.h)),
                      steps=steps, r_steps=r_steps, sensor_model=inputs.sensor_model,
                      measured_indexes=inputs.measured_indexes,
-                     horizon=_Bounds(rho, rate, int(inputs.substeps), float(inputs.max_speed)))
+                     horizon=_Bounds(rho, rate, int(inputs.substeps), float(inputs.max_speed)),
+                     fault=base_fault(inputs), switch=bool(inputs.switch))
 
 
 def _ratio_bounds(inputs, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -343,7 +348,26 @@ def perturbed_plant(job: SampleJob, row: Mapping[str, Any]) -> Plant:
 
         base = job.base_disturbance if job.base_disturbance is not None else _zero_disturbance(job.base_system.n_q)
         system, disturbance = apply(row, job.base_system, base)
-    return Plant(system, disturbance=disturbance, substeps=job.horizon.substeps, max_speed=job.horizon.max_speed)
+    fault = None
+    if job.fault is not None:
+        t_f, _, joint = fault_values(row, job.fault)
+        fault = ActuatorFault(joint, t_f)
+    return Plant(system, disturbance=disturbance, substeps=job.horizon.substeps, max_speed=job.horizon.max_speed,
+                 fault=fault)
+
+
+def sample_switch(job: SampleJob, row: Mapping[str, Any], recoveries: dict):
+    """The controller's response to the actuator fault of one drawn row (SPEC §7): the recovery law of the
+    failing joint from ``t_f + t_detect`` (never, without a switch); ``None`` without a fault. ``recoveries``
+    caches the recovery controllers by joint (one per chunk: each is a new nominal model)."""
+    if job.fault is None:
+        return None
+    from coopmanip.controllers.faults import ControllerSwitch, recovery_controller
+
+    t_f, delay, joint = fault_values(row, job.fault)
+    if joint not in recoveries:
+        recoveries[joint] = recovery_controller(job.controller, joint)
+    return ControllerSwitch(recoveries[joint], t_f + delay if job.switch else math.inf)
 
 
 def _failure(err: SimulationError) -> tuple[int, float]:
@@ -378,10 +402,22 @@ def _rebuilt(system: CooperativeSystem) -> CooperativeSystem:
     return CooperativeSystem(arms=arms, obj=system.obj, gravity=system.gravity, elbows=system.elbows)
 
 
+#: The last job's rebuilt controller and base plant in this thread (their Pinocchio data are scratch areas,
+#: one thread's each), by the job's fingerprint: a worker runs chunk after chunk of one campaign (one sample
+#: each, by default), and rebuilds them once.
+_ARRIVED = threading.local()
+
+
 def _arrived(job: SampleJob) -> SampleJob:
-    """``job`` with its controller's model and its base plant rebuilt where it runs (:func:`_rebuilt`)."""
-    controller = dataclasses.replace(job.controller, system=_rebuilt(job.controller.system))
-    return dataclasses.replace(job, controller=controller, base_system=_rebuilt(job.base_system))
+    """``job`` with its controller's model and its base plant rebuilt where it runs (:func:`_rebuilt`), once per
+    campaign in a thread (:data:`_ARRIVED`)."""
+    key = job.fingerprint()
+    if getattr(_ARRIVED, "key", None) != key:
+        _ARRIVED.built = (dataclasses.replace(job.controller, system=_rebuilt(job.controller.system)),
+                          _rebuilt(job.base_system))
+        _ARRIVED.key = key
+    controller, base_system = _ARRIVED.built
+    return dataclasses.replace(job, controller=controller, base_system=base_system)
 
 
 def run_sample_chunk(job: SampleJob, start: int, stop: int) -> pa.Table:
@@ -396,6 +432,7 @@ def run_sample_chunk(job: SampleJob, start: int, stop: int) -> pa.Table:
     index_names = ("L2_x", "E_tau", "E_h_oS", "final_error", *(f"rho_ratio_{k}" for k in names),
                    *(f"rate_ratio_{k}" for k in names), "rho_ratio_max", "rate_ratio_max")
     cols: dict[str, list] = {k: [] for k in (*SENSOR_FIELDS, "status", "fail_time", *index_names, "lpv_valid")}
+    recoveries: dict = {}
     for row in table.to_pylist():
         q, dq, h = sensor_sigmas(row, job.base_sensors)
         for key, value in zip(SENSOR_FIELDS, (q, dq, h)):
@@ -403,7 +440,7 @@ def run_sample_chunk(job: SampleJob, start: int, stop: int) -> pa.Table:
         try:
             traj = simulate(perturbed_plant(job, row), job.controller, job.steps * job.dt,
                             sensors=SensorNoise(q=q, dq=dq, h=h), sensor_model=job.sensor_model,
-                            seed=int(row["noise_seed"]), engine="reference")
+                            seed=int(row["noise_seed"]), engine="reference", switch=sample_switch(job, row, recoveries))
         except SimulationError as err:
             status, t_fail = _failure(err)
             cols["status"].append(status)

@@ -110,13 +110,19 @@ class FieldInfo:
     role: Literal["factor", "offset", "sigma", "value"]
     unit: str
     levels: tuple[str, ...]  # allowed ``per`` values, the first is the default
-    minimum: float | None  # smallest allowed value of the support
+    minimum: float | None  # smallest allowed value of the support (None: −maximum)
     strict: bool  # minimum excluded (a factor must be > 0)
     doc: str
+    #: largest allowed value of the support, and of a normal's |mean| and std: every number a distribution
+    #: holds is bounded, so no draw overflows what it feeds (a joint index, a control step, a URDF mass)
+    maximum: float = 1e3
 
 
-_FACTOR = dict(role="factor", unit="factor", minimum=0.0, strict=True)
-#: The quantities of ``[uncertainty]``, in slot order (do not reorder: it fixes the draws).
+_FACTOR = dict(role="factor", unit="factor", minimum=0.0, strict=True, maximum=1e3)
+#: The quantities of ``[uncertainty]``, in slot order (do not reorder: it fixes the draws). The maxima are wide
+#: for an uncertainty, each a bound no model needs to pass: a factor of 1000, a grasp 1 m off, a phase or an
+#: angle of one turn each way, σ of one turn (rad), 1000 rad/s, 10⁴ N; a fault at most 10⁶ s in (beyond the
+#: run it has no effect), joint 1000.
 FIELDS: dict[str, FieldInfo] = {
     "link_mass": FieldInfo(levels=("link", "arm", "shared"), doc="arm link masses", **_FACTOR),
     "link_inertia": FieldInfo(levels=("link", "arm", "shared"), doc="arm link inertias about the COM", **_FACTOR),
@@ -124,19 +130,19 @@ FIELDS: dict[str, FieldInfo] = {
     "object_inertia": FieldInfo(levels=("shared",), doc="object inertia", **_FACTOR),
     "viscous": FieldInfo(levels=("joint", "arm", "shared"), doc="viscous joint friction", **_FACTOR),
     "coulomb": FieldInfo(levels=("joint", "arm", "shared"), doc="Coulomb joint friction", **_FACTOR),
-    "grasp_rx": FieldInfo("offset", "m", ("grasp", "shared"), None, False, "grasp point r_x, object frame"),
-    "grasp_ry": FieldInfo("offset", "m", ("grasp", "shared"), None, False, "grasp point r_y, object frame"),
-    "grasp_beta": FieldInfo("offset", "deg", ("grasp", "shared"), None, False, "grasp angle β"),
-    "sensor_q": FieldInfo("sigma", "rad", ("shared",), 0.0, False, "encoder noise σ"),
-    "sensor_dq": FieldInfo("sigma", "rad/s", ("shared",), 0.0, False, "joint-velocity noise σ"),
-    "sensor_h": FieldInfo("sigma", "N, N m", ("shared",), 0.0, False, "wrench-sensor noise σ"),
+    "grasp_rx": FieldInfo("offset", "m", ("grasp", "shared"), None, False, "grasp point r_x, object frame", 1.0),
+    "grasp_ry": FieldInfo("offset", "m", ("grasp", "shared"), None, False, "grasp point r_y, object frame", 1.0),
+    "grasp_beta": FieldInfo("offset", "deg", ("grasp", "shared"), None, False, "grasp angle β", 360.0),
+    "sensor_q": FieldInfo("sigma", "rad", ("shared",), 0.0, False, "encoder noise σ", 2 * np.pi),
+    "sensor_dq": FieldInfo("sigma", "rad/s", ("shared",), 0.0, False, "joint-velocity noise σ", 1e3),
+    "sensor_h": FieldInfo("sigma", "N, N m", ("shared",), 0.0, False, "wrench-sensor noise σ", 1e4),
     "disturbance_scale": FieldInfo(levels=("shared", "joint"), doc="disturbance amplitudes",
                                    **{**_FACTOR, "minimum": 0.0, "strict": False}),
-    "disturbance_phase": FieldInfo("offset", "deg", ("joint", "shared"), None, False, "disturbance phases"),
-    "fault_time": FieldInfo("value", "s", ("shared",), 0.0, False, "actuator fault time t_f"),
-    "fault_delay": FieldInfo("value", "s", ("shared",), 0.0, False, "fault detection delay"),
+    "disturbance_phase": FieldInfo("offset", "deg", ("joint", "shared"), None, False, "disturbance phases", 360.0),
+    "fault_time": FieldInfo("value", "s", ("shared",), 0.0, False, "actuator fault time t_f", 1e6),
+    "fault_delay": FieldInfo("value", "s", ("shared",), 0.0, False, "fault detection delay", 1e6),
     "fault_joint": FieldInfo("value", "joint", ("shared",), 1.0, False,
-                             "failing joint, 1-based over all joints (arm 1's first), the draw rounded down"),
+                             "failing joint, 1-based over all joints (arm 1's first), the draw rounded down", 1e3),
 }
 
 #: Quantities that replace the scenario's ``[[faults]]`` values (time, detection delay, joint).
@@ -258,14 +264,7 @@ class UncertaintySpec(BaseModel):
                 continue
             if d.per is not None and d.per not in info.levels:
                 errors.append(f"{name}.per: {d.per!r} is not allowed here; allowed: {', '.join(info.levels)}")
-            if info.minimum is not None:
-                lo = d.support()[0]
-                bad = lo <= info.minimum if info.strict else lo < info.minimum
-                if bad:
-                    op = ">" if info.strict else "≥"
-                    key = "value" if isinstance(d, Fixed) else "low"
-                    errors.append(f"{name}.{key}: {lo:g} is out of range; a {info.role} ({info.doc}) must be "
-                                  f"{op} {info.minimum:g}")
+            errors.extend(_bounded(name, info, d))
         if errors:
             raise ValueError("\n".join(errors))
         return self
@@ -277,6 +276,29 @@ class UncertaintySpec(BaseModel):
     def level(self, name: str) -> str:
         d = getattr(self, name)
         return (d.per if d is not None and d.per is not None else FIELDS[name].levels[0])
+
+
+def _bounded(name: str, info: FieldInfo, d) -> list[str]:
+    """The problems of distribution ``d`` of quantity ``name`` against its range (:class:`FieldInfo`): the support
+    within ``[minimum, maximum]`` (``[−maximum, maximum]`` for an offset), a normal's |mean| and std within
+    ``maximum``; one line per key, naming it."""
+    lo_key, hi_key = ("value", "value") if isinstance(d, Fixed) else ("low", "high")
+    lo, hi = d.support()
+    minimum = -info.maximum if info.minimum is None else info.minimum
+    what = f"a {info.role} ({info.doc}, {info.unit})"
+    out = []
+    if lo <= minimum if info.strict else lo < minimum:
+        out.append(f"{name}.{lo_key}: {lo:g} is out of range; {what} must be {'>' if info.strict else '≥'} "
+                   f"{minimum:g}")
+    if hi > info.maximum:
+        out.append(f"{name}.{hi_key}: {hi:g} is out of range; {what} must be ≤ {info.maximum:g}")
+    if isinstance(d, Normal):
+        if abs(d.mean) > info.maximum:
+            out.append(f"{name}.mean: {d.mean:g} is out of range; the mean of {what} must be within "
+                       f"±{info.maximum:g}")
+        if d.std > info.maximum:
+            out.append(f"{name}.std: {d.std:g} is out of range; the std of {what} must be ≤ {info.maximum:g}")
+    return out
 
 
 #: Used when a scenario has no ``[uncertainty]`` table (an assumption, stated once here):
@@ -334,11 +356,11 @@ def _format_errors(err: ValidationError, source: str) -> list[str]:
             lines.append(f"{path}: required, missing")
         elif kind in ("union_tag_invalid", "union_tag_not_found"):
             got = e.get("ctx", {}).get("tag")
-            lines.append(f"{path}.dist: {'got ' + repr(got) if got is not None else 'missing'}; "
+            lines.append(f"{path}.dist: {'got ' + _short(got) if got is not None else 'missing'}; "
                          f"allowed: {', '.join(map(repr, _DIST_KINDS))}")
         elif kind == "model_type" or kind == "model_attributes_type":
             lines.append(f"{path}: expected a table such as {{dist = \"uniform\", low = 0.9, high = 1.1}}, "
-                         f"got {e.get('input')!r}")
+                         f"got {_short(e.get('input'))}")
         elif kind == "value_error":
             head, sep, rest = msg.partition(": ")
             if not loc:  # the table's own check: one line per quantity, each naming its key
@@ -348,8 +370,22 @@ def _format_errors(err: ValidationError, source: str) -> list[str]:
             else:
                 lines.append(f"{path}: {msg}")
         else:
-            lines.append(f"{path}: {msg}, got {e.get('input')!r}")
-    return lines
+            lines.append(f"{path}: {msg}, got {_short(e.get('input'))}")
+    return [_cut(line) for line in lines]
+
+
+#: The longest line of an uncertainty error (a value pasted by mistake is cut, not printed whole).
+MAX_LINE = 300
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    """``repr`` of a user's value, cut to ``limit`` characters."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+def _cut(line: str) -> str:
+    return line if len(line) <= MAX_LINE else line[: MAX_LINE - 1] + "…"
 
 
 def parse_uncertainty(data: Mapping[str, Any] | None, *, source: str = "uncertainty",
@@ -362,7 +398,7 @@ def parse_uncertainty(data: Mapping[str, Any] | None, *, source: str = "uncertai
     if data is None:
         data = DEFAULT_UNCERTAINTY if default is None else default
     if not isinstance(data, Mapping):
-        raise UncertaintyError(f"{source}: expected a table, got {data!r}")
+        raise UncertaintyError(f"{source}: expected a table, got {_short(data)}")
     try:
         return UncertaintySpec.model_validate(dict(data))
     except ValidationError as err:
@@ -392,11 +428,12 @@ def apply_uncertainty_overrides(data: Mapping[str, Any] | None, overrides: Seque
         key, sep, text = item.partition("=")
         parts = key.strip().removeprefix("uncertainty.").split(".")
         if not sep or not all(parts) or len(parts) > 2:
-            raise UncertaintyError(f"--set {item!r}: expected uncertainty.QUANTITY=TABLE or "
+            raise UncertaintyError(f"--set {_short(item)}: expected uncertainty.QUANTITY=TABLE or "
                                    f"uncertainty.QUANTITY.KEY=VALUE")
         name = parts[0]
         if name not in FIELDS:
-            raise UncertaintyError(f"--set {key.strip()}: unknown quantity {name!r}; allowed: {', '.join(FIELDS)}")
+            raise UncertaintyError(f"--set {_short(key.strip())[1:-1]}: unknown quantity {_short(name)}; allowed: "
+                                   f"{', '.join(FIELDS)}")
         value = _parse_value(key.strip(), text)
         if len(parts) == 1:
             if value == "none":
