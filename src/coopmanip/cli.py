@@ -427,13 +427,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         _silence_stdout()
         return 128 + signal.SIGPIPE
     except Terminated:
-        return _terminated()
+        return _terminated(args.command)
     except KeyboardInterrupt:
         _error("interrupted")
         return 130
     except _user_errors() as err:
         if terminated():  # what SIGTERM interrupted failed on the way (an import, a solver): the cause is SIGTERM
-            return _terminated()
+            return _terminated(args.command)
         _error(str(err))
         return EXIT_ERROR
     except MemoryError:
@@ -441,15 +441,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_ERROR
     except Exception as err:  # the last line of defence: one line, never a traceback
         if terminated():
-            return _terminated()
+            return _terminated(args.command)
         if os.environ.get(TRACEBACK_ENV, "") not in ("", "0"):
             raise
         _error(_unexpected(err, args))
         return EXIT_ERROR
 
 
-def _terminated() -> int:
-    _error("terminated (SIGTERM); nothing was left half-written")
+def _terminated(command: str | None = None) -> int:
+    if command == "campaign":
+        from coopmanip.campaign.cli import RESUME_HINT
+
+        _error(f"terminated (SIGTERM); {RESUME_HINT}")
+    else:
+        _error("terminated (SIGTERM); nothing was left half-written")
     return 128 + signal.SIGTERM
 
 

@@ -20,7 +20,7 @@ from typing import Any
 
 from coopmanip.files import Terminated, sigterm_unwinds, terminated
 
-__all__ = ["add_campaign_parser", "run", "load_campaign_scenario", "EXIT_USAGE"]
+__all__ = ["add_campaign_parser", "run", "load_campaign_scenario", "EXIT_USAGE", "RESUME_HINT"]
 
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
@@ -144,11 +144,13 @@ def run(args: argparse.Namespace) -> int:
             written = out / "summary.md"
     except KeyboardInterrupt as err:
         bar.close()
-        return _interrupted(terminated=isinstance(err, Terminated))
+        if isinstance(err, Terminated):
+            raise  # the command line's one line (its SIGTERM block would raise it again on the way out)
+        return _interrupted(terminated=False)
     except (CampaignError, UncertaintyError, ValueError, OSError) as err:
         bar.close()
         if terminated():  # what SIGTERM interrupted failed on the way (an import, say): the cause is SIGTERM
-            return _interrupted(terminated=True)
+            raise Terminated() from None
         for line in [ln for ln in str(err).splitlines() if ln.strip()] or [type(err).__name__]:
             print(f"coopmanip: error: {line}", file=sys.stderr)  # one line per problem, no traceback
         return EXIT_USAGE
@@ -157,10 +159,13 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+#: What an interrupted campaign says after "interrupted" or "terminated (SIGTERM)".
+RESUME_HINT = "the finished chunks are kept: run the same command again to resume"
+
+
 def _interrupted(*, terminated: bool) -> int:
     what, status = ("terminated (SIGTERM)", 143) if terminated else ("interrupted", EXIT_INTERRUPTED)
-    print(f"coopmanip: error: {what}; the finished chunks are kept: run the same command again to resume",
-          file=sys.stderr)
+    print(f"coopmanip: error: {what}; {RESUME_HINT}", file=sys.stderr)
     return status
 
 
@@ -170,8 +175,11 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     add_campaign_parser(sub)
     args = parser.parse_args(argv)
-    with sigterm_unwinds():
-        return args.func(args)
+    try:
+        with sigterm_unwinds():
+            return args.func(args)
+    except Terminated:
+        return _interrupted(terminated=True)
 
 
 if __name__ == "__main__":
