@@ -526,3 +526,54 @@ def test_an_interrupted_spatial_campaign_ends_in_one_line_and_resumes_to_the_sam
     undisturbed = run_campaign(spatial_inputs, spec, samples=24, seed=5, out_dir=tmp_path / "undisturbed",
                                chunk_size=24, scheduler="inline", report=False)
     assert same_bits(pq.read_table(resumed.results), pq.read_table(undisturbed.results))
+
+
+def test_a_spatial_campaign_survives_the_loss_of_a_worker_mid_run(tmp_path, spatial_inputs):
+    """The only worker is killed (SIGKILL) once the first sample is in; its nanny starts another, the samples
+    it was running run again, and the rows are those of an undisturbed campaign, bit for bit."""
+    from distributed import Client, LocalCluster
+
+    spec = _spatial_spec()
+    kw = {"samples": 4, "seed": 2, "report": False}
+    undisturbed = run_campaign(spatial_inputs, spec, out_dir=tmp_path / "undisturbed", scheduler="inline", **kw)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
+            Client(cluster, set_as_default=False) as client:
+        (first,) = client.run(os.getpid).values()
+        reported = []
+
+        def kill_after_the_first_sample(done, total):  # once before any chunk, then once per chunk
+            reported.append(done)
+            if len(reported) == 2:
+                os.kill(first, signal.SIGKILL)
+
+        killed = run_campaign(spatial_inputs, spec, out_dir=tmp_path / "killed", scheduler=client,
+                              progress=kill_after_the_first_sample, **kw)
+        (second,) = client.run(os.getpid).values()
+    assert second != first and reported == [0, 1, 2, 3, 4]  # progress sample by sample
+    assert killed.computed == (0, 1, 2, 3)
+    assert same_bits(pq.read_table(killed.results), pq.read_table(undisturbed.results))
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_very_large_campaign_ends_promptly_on_a_signal(tmp_path, sig):
+    """A million samples on two workers, stopped once the first chunk is in: one line, the signal's status, the
+    finished chunks kept (what a resumed run skips), nothing left in the temporary folder. (The wait for the end
+    is bounded, as a guard against a hang, not timed.)"""
+    tmp, out = tmp_path / "tmp", tmp_path / "campaign"
+    tmp.mkdir()
+    p = _started(["campaign", "uarm2-full-game", "--samples", 10**6, "--workers", "2", "--set", SHORT, "--out", out,
+                  "-q"], tmp)
+    try:
+        deadline = time.monotonic() + 300
+        while not _chunks(out):
+            assert p.poll() is None, p.communicate()
+            assert time.monotonic() < deadline, "no chunk finished"
+            time.sleep(0.01)
+        os.killpg(p.pid, sig) if sig == signal.SIGINT else p.send_signal(sig)
+        _, err = p.communicate(timeout=60)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 128 + sig
+    assert "the finished chunks are kept" in one_error_line(err)
+    assert _chunks(out) and list(tmp.iterdir()) == []

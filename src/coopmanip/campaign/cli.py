@@ -43,7 +43,8 @@ def add_campaign_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="output folder (default: campaign-NAME); an unfinished campaign there is resumed")
     p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="run on a local Dask cluster of N worker processes (default: this process, every core)")
+                   help="N workers (default one per core): threads of this process for planar scenarios (the "
+                        "compiled loop releases the GIL), a local Dask cluster of N processes for spatial ones")
     p.add_argument("--scheduler", default=None, metavar="ADDR",
                    help="address of a running Dask scheduler, e.g. tcp://host:8786; 'inline' runs in this process")
     p.add_argument("--chunk-size", type=int, default=None, metavar="K",

@@ -838,9 +838,13 @@ def _connect(scheduler: str):
         raise refused(f"unknown host {host!r}: {err.strerror or err}") from None
     except OSError as err:
         raise refused(err.strerror or type(err).__name__) from None
-    hook = sys.unraisablehook  # a Client whose start failed closes itself in __del__, waiting 10 s: not here
-    sys.unraisablehook = lambda info: None if isinstance(info.object, Client) or "Client.__del__" in str(
-        getattr(info, "object", "")) else hook(info)
+    hook = sys.unraisablehook  # a Client whose start failed closes itself in __del__ (a traceback): not printed
+
+    def quiet(info) -> None:
+        if "Client.__del__" not in repr(getattr(info, "object", None)):
+            hook(info)
+
+    sys.unraisablehook = quiet
     try:
         return Client(scheduler, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
     except (OSError, TimeoutError, ValueError, TypeError) as err:
@@ -993,8 +997,9 @@ def default_chunk_size(samples: int, *, batched: bool, parallel: int) -> int:
 
     The per-sample path (seconds per sample) runs one sample per chunk (a task, a file, a step of the progress
     bar; more only beyond :data:`MAX_CHUNKS` files). The batched path cuts the samples into at least
-    ``parallel`` chunks (when there are as many samples), whole blocks of ``BLOCK`` lanes (a block costs the same however full) once a share
-    reaches one, at most :data:`BATCH_CHUNK`. Results do not depend on it (module docstring).
+    ``parallel`` chunks (when there are as many samples), whole blocks of ``BLOCK`` lanes (a block costs the
+    same however full) once a share reaches one, at most :data:`BATCH_CHUNK`. Results do not depend on it
+    (module docstring).
     """
     samples, parallel = max(1, int(samples)), max(1, int(parallel))
     if not batched:
