@@ -146,6 +146,20 @@ def test_a_refused_connection_is_told_at_once_not_after_the_timeout(tmp_path, mo
     assert f"scheduler tcp://127.0.0.1:{port}: cannot connect within 30 s (Connection refused)" in one_error_line(err)
 
 
+def test_a_port_where_no_dask_scheduler_answers_is_one_line(tmp_path, monkeypatch):
+    """A server that accepts and stays silent (not a Dask scheduler, which speaks first): refused after the
+    connect timeout, not waited on until it hangs up."""
+    monkeypatch.setattr(runner, "CONNECT_TIMEOUT_S", 1.0)
+    with socket.socket() as server:
+        server.bind(("127.0.0.1", 0))
+        server.listen(4)
+        address = "tcp://127.0.0.1:%d" % server.getsockname()[1]
+        code, out, err = cli(["campaign", "uarm2-full-game", "--samples", "2", "--set", SHORT, "--scheduler",
+                              address, "--out", tmp_path / "out", "-q"])
+    assert code == 2 and out == ""
+    assert f"scheduler {address}: cannot connect within 1 s (nothing answered there" in one_error_line(err)
+
+
 @given(st.text(max_size=80))
 @settings(max_examples=200, deadline=None)
 def test_any_scheduler_text_is_an_address_or_one_short_line_naming_it(text):

@@ -832,10 +832,14 @@ def _connect(scheduler: str):
         return CampaignError(f"{where}: cannot connect within {CONNECT_TIMEOUT_S:g} s ({reason}); is a Dask "
                              f"scheduler running there? (or leave --scheduler out to run on this machine)")
 
-    try:
-        socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
+    try:  # a Dask scheduler speaks first (its handshake): a port that stays silent is something else
+        with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S) as probe:
+            if not probe.recv(1):
+                raise refused("the connection was closed at once: no Dask scheduler listens there")
     except socket.gaierror as err:
         raise refused(f"unknown host {host!r}: {err.strerror or err}") from None
+    except TimeoutError:
+        raise refused("nothing answered there as a Dask scheduler does") from None
     except OSError as err:
         raise refused(err.strerror or type(err).__name__) from None
     hook = sys.unraisablehook  # a Client whose start failed closes itself in __del__ (a traceback): not printed
