@@ -119,10 +119,27 @@ class _Bar:
 
 def run(args: argparse.Namespace) -> int:
     """Run the ``campaign`` command; returns the exit status."""
+    bar = _Bar(enabled=not getattr(args, "quiet", False))
+    _silence_dask()  # a local cluster sets its own level while it runs, and puts this one back when it closes
+    try:
+        return _run(args, bar)
+    finally:
+        _silence_dask()
+
+
+def _silence_dask() -> None:
+    """Dask's loggers silenced for the command: the last words of a closing cluster's event loop (a worker it
+    stopped, a connection it dropped) would follow the command's own line; what went wrong is that line."""
+    import logging
+
+    for name in ["distributed", *(n for n in list(logging.root.manager.loggerDict) if n.startswith("distributed."))]:
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+
+
+def _run(args: argparse.Namespace, bar: _Bar) -> int:
     from coopmanip.campaign.runner import CampaignError, campaign_inputs, run_campaign, run_comparison
     from coopmanip.campaign.uncertainty import UncertaintyError, default_uncertainty, parse_uncertainty
 
-    bar = _Bar(enabled=not getattr(args, "quiet", False))
     try:
         _check_args(args)
         scenario, table = load_campaign_scenario(args.scenario, args.overrides)
