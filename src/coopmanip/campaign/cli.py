@@ -20,7 +20,7 @@ from typing import Any
 
 from coopmanip.files import Terminated, sigterm_unwinds, terminated
 
-__all__ = ["add_campaign_parser", "run", "load_campaign_scenario", "EXIT_USAGE"]
+__all__ = ["add_campaign_parser", "run", "load_campaign_scenario", "EXIT_USAGE", "RESUME_HINT"]
 
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
@@ -43,10 +43,13 @@ def add_campaign_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="output folder (default: campaign-NAME); an unfinished campaign there is resumed")
     p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="run on a local Dask cluster of N worker processes (default: this process, every core)")
+                   help="N workers (default one per core): threads of this process for planar scenarios (the "
+                        "compiled loop releases the GIL), a local Dask cluster of N processes for spatial ones")
     p.add_argument("--scheduler", default=None, metavar="ADDR",
                    help="address of a running Dask scheduler, e.g. tcp://host:8786; 'inline' runs in this process")
-    p.add_argument("--chunk-size", type=int, default=64, metavar="K", help="samples per task (default 64)")
+    p.add_argument("--chunk-size", type=int, default=None, metavar="K",
+                   help="samples per task (default: a resumed campaign's own, else a share for every worker, at "
+                        "most 64; one sample per task for spatial scenarios)")
     p.add_argument("--compare", nargs="+", default=[], metavar="SCENARIO",
                    help="more scenarios to run on the same draws, compared sample by sample with the first")
     p.add_argument("--seed", type=int, default=None, metavar="S", help="campaign seed (default: the scenario's)")
@@ -116,10 +119,27 @@ class _Bar:
 
 def run(args: argparse.Namespace) -> int:
     """Run the ``campaign`` command; returns the exit status."""
+    bar = _Bar(enabled=not getattr(args, "quiet", False))
+    _silence_dask()  # a local cluster sets its own level while it runs, and puts this one back when it closes
+    try:
+        return _run(args, bar)
+    finally:
+        _silence_dask()
+
+
+def _silence_dask() -> None:
+    """Dask's loggers silenced for the command: the last words of a closing cluster's event loop (a worker it
+    stopped, a connection it dropped) would follow the command's own line; what went wrong is that line."""
+    import logging
+
+    for name in ["distributed", *(n for n in list(logging.root.manager.loggerDict) if n.startswith("distributed."))]:
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+
+
+def _run(args: argparse.Namespace, bar: _Bar) -> int:
     from coopmanip.campaign.runner import CampaignError, campaign_inputs, run_campaign, run_comparison
     from coopmanip.campaign.uncertainty import UncertaintyError, default_uncertainty, parse_uncertainty
 
-    bar = _Bar(enabled=not getattr(args, "quiet", False))
     try:
         _check_args(args)
         scenario, table = load_campaign_scenario(args.scenario, args.overrides)
@@ -142,11 +162,13 @@ def run(args: argparse.Namespace) -> int:
             written = out / "summary.md"
     except KeyboardInterrupt as err:
         bar.close()
-        return _interrupted(terminated=isinstance(err, Terminated))
+        if isinstance(err, Terminated):
+            raise  # the command line's one line (its SIGTERM block would raise it again on the way out)
+        return _interrupted(terminated=False)
     except (CampaignError, UncertaintyError, ValueError, OSError) as err:
         bar.close()
         if terminated():  # what SIGTERM interrupted failed on the way (an import, say): the cause is SIGTERM
-            return _interrupted(terminated=True)
+            raise Terminated() from None
         for line in [ln for ln in str(err).splitlines() if ln.strip()] or [type(err).__name__]:
             print(f"coopmanip: error: {line}", file=sys.stderr)  # one line per problem, no traceback
         return EXIT_USAGE
@@ -155,10 +177,13 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+#: What an interrupted campaign says after "interrupted" or "terminated (SIGTERM)".
+RESUME_HINT = "the finished chunks are kept: run the same command again to resume"
+
+
 def _interrupted(*, terminated: bool) -> int:
     what, status = ("terminated (SIGTERM)", 143) if terminated else ("interrupted", EXIT_INTERRUPTED)
-    print(f"coopmanip: error: {what}; the finished chunks are kept: run the same command again to resume",
-          file=sys.stderr)
+    print(f"coopmanip: error: {what}; {RESUME_HINT}", file=sys.stderr)
     return status
 
 
@@ -168,8 +193,11 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     add_campaign_parser(sub)
     args = parser.parse_args(argv)
-    with sigterm_unwinds():
-        return args.func(args)
+    try:
+        with sigterm_unwinds():
+            return args.func(args)
+    except Terminated:
+        return _interrupted(terminated=True)
 
 
 if __name__ == "__main__":
