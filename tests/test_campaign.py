@@ -41,6 +41,7 @@ from coopmanip.campaign.uncertainty import (
 from coopmanip.controllers.cooperative import CooperativeController, SqueezeLaw
 from coopmanip.controllers.laws import GameTheoryLaw
 from coopmanip.experiments.indexes import performance_indexes
+from coopmanip.files import foreign_entry
 from coopmanip.model.uarm2 import uarm2_system
 from coopmanip.presets import paper_disturbance, paper_task
 from coopmanip.simulation import SensorNoise, simulate
@@ -390,6 +391,28 @@ def test_worst_case_tracking_error_falls_with_gamma(tmp_path):
     for t in tables[1:]:
         assert t.column("link_mass_a1l1").to_pylist() == tables[0].column("link_mass_a1l1").to_pylist()
     assert compare({n: pq.read_table(r.results) for n, r in result.campaigns.items()})["baseline"] == "gamma-8"
+
+
+def test_a_comparison_reruns_in_its_folder_but_never_replaces_a_file_it_did_not_write(tmp_path):
+    """A comparison's own files are listed in the folder's output record (coopmanip.files): a rerun in the same
+    folder replaces them; a user's comparison.md there (or an edited one) is refused by name and kept as it is.
+    (A file of that name with any content used to be overwritten.)"""
+    s = parse_uncertainty(INPUT_UNCERTAINTY)
+    inputs = [game_inputs(g, duration=0.1, name=f"gamma-{g}") for g in (8, 4)]
+    run = dict(samples=2, seed=1, chunk_size=2, scheduler="inline")
+    run_comparison(inputs, s, out_dir=tmp_path / "ok", **run)
+    assert foreign_entry(tmp_path / "ok", only=("comparison.json", "comparison.md", "figures")) is None
+    run_comparison(inputs, s, out_dir=tmp_path / "ok", **run)  # its own files: replaced
+    (tmp_path / "ok" / "comparison.md").write_text("my edits\n", encoding="utf-8")
+    with pytest.raises(CampaignError, match=r"comparison\.md \(changed since coopmanip wrote it\)"):
+        run_comparison(inputs, s, out_dir=tmp_path / "ok", **run)
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "comparison.md").write_text("my thesis notes\n", encoding="utf-8")
+    with pytest.raises(CampaignError, match=r"comparison\.md.*no \.coopmanip-output\.json"):
+        run_comparison(inputs, s, out_dir=mine, **run)
+    assert (mine / "comparison.md").read_text(encoding="utf-8") == "my thesis notes\n"
+    assert sorted(p.name for p in mine.iterdir()) == ["comparison.md"]
 
 
 # --- bad input ----------------------------------------------------------------------------------

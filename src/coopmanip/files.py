@@ -356,22 +356,25 @@ def _digest(path: Path) -> str:
     return h.hexdigest()
 
 
-def _entries(folder: Path) -> Iterator[tuple[str, Path]]:
+def _entries(folder: Path, only: tuple[str, ...] | None = None) -> Iterator[tuple[str, Path]]:
     """Every entry under ``folder`` but its record, as ``(path relative to folder, path)``, folders before their
-    content, links not followed."""
+    content, links not followed; with ``only``, the entries that are one of those relative paths or lie under
+    one."""
     for root, dirs, files in os.walk(folder, followlinks=False):
         for name in sorted(dirs) + sorted(files):
             path = Path(root) / name
             rel = path.relative_to(folder).as_posix()
-            if rel != OUTPUT_RECORD:
+            if rel != OUTPUT_RECORD and (only is None or any(rel == o or rel.startswith(o + "/") for o in only)):
                 yield rel, path
 
 
-def record_output(folder: Path) -> Path:
+def record_output(folder: Path, *, only: tuple[str, ...] | None = None) -> Path:
     """Write ``folder``'s :data:`OUTPUT_RECORD`: the digest of every file under it (call it when the folder is
-    complete, before it is moved into place). Returns the record's path."""
+    complete, before it is moved into place), or with ``only`` of the files at or under those relative paths
+    (a folder whose other content is checked otherwise: a campaign comparison's own files beside its campaigns).
+    Returns the record's path."""
     folder = Path(folder)
-    files = {rel: _digest(path) for rel, path in _entries(folder) if path.is_file() and not path.is_symlink()}
+    files = {rel: _digest(path) for rel, path in _entries(folder, only) if path.is_file() and not path.is_symlink()}
     record = folder / OUTPUT_RECORD
     record.write_text(json.dumps({"format": OUTPUT_RECORD_FORMAT, "files": files}, indent=1) + "\n",
                       encoding="utf-8")
@@ -396,11 +399,14 @@ def add_to_record(folder: Path, path: Path) -> None:
     write_bytes_atomic(folder / OUTPUT_RECORD, (json.dumps(record, indent=1) + "\n").encode("utf-8"))
 
 
-def foreign_entry(folder: Path) -> str | None:
+def foreign_entry(folder: Path, *, only: tuple[str, ...] | None = None) -> str | None:
     """What in ``folder`` coopmanip did not write, as a phrase naming it (``None``: every file under it is one
     its :data:`OUTPUT_RECORD` lists, with the content recorded). No record, or one that is not coopmanip's, makes
-    the whole folder foreign."""
+    the whole folder foreign. With ``only``, the entries at or under those relative paths alone are checked (none
+    there: ``None``)."""
     folder = Path(folder)
+    if only is not None and next(_entries(folder, only), None) is None:
+        return None
     try:
         record = json.loads((folder / OUTPUT_RECORD).read_text(encoding="utf-8"))
     except FileNotFoundError:
@@ -413,7 +419,7 @@ def foreign_entry(folder: Path) -> str | None:
     files = record.get("files") if isinstance(record, dict) else None
     if not isinstance(files, dict) or record.get("format") != OUTPUT_RECORD_FORMAT:
         return f"{OUTPUT_RECORD} is not coopmanip's record of its files"
-    for rel, path in _entries(folder):
+    for rel, path in _entries(folder, only):
         if path.is_symlink():
             return f"{rel} (a link, which coopmanip never writes)"
         if path.is_dir():

@@ -91,7 +91,16 @@ from coopmanip.campaign.uncertainty import (
     sensor_sigmas,
 )
 from coopmanip.controllers.cooperative import CooperativeController
-from coopmanip.files import Busy, atomic_file, claimed, plain_name, remove_stale_files
+from coopmanip.files import (
+    OUTPUT_RECORD,
+    Busy,
+    atomic_file,
+    claimed,
+    foreign_entry,
+    plain_name,
+    record_output,
+    remove_stale_files,
+)
 from coopmanip.kernels.layout import (
     STATUS_OK,
     ControllerArrays,
@@ -1300,19 +1309,28 @@ def run_comparison(
                                              chunk_size=chunk_size, progress=cb, retries=retries, **own)
         comparison = report_mod.write_comparison(out_dir, {n: r.results for n, r in results.items()},
                                                  {n: r.summary["controller"] for n, r in results.items()})
+        record_output(out_dir, only=_comparison_files())  # proves them coopmanip's when the comparison is rerun
     return ComparisonResult(out_dir, results, comparison)
+
+
+def _comparison_files() -> tuple[str, ...]:
+    """What a comparison writes beside its campaigns' folders (:func:`coopmanip.campaign.report.write_comparison`)."""
+    from coopmanip.campaign.report import COMPARISON_JSON, COMPARISON_MD, FIGURES_DIR
+
+    return (COMPARISON_JSON, COMPARISON_MD, FIGURES_DIR)
 
 
 def _check_comparison_folder(out_dir: Path, names: Sequence[str]) -> None:
     """A comparison folder holds nothing yet, or only what a comparison of these campaigns writes (their folders,
     the comparison files, their figures); the caller holds it."""
-    from coopmanip.campaign.report import COMPARISON_JSON, COMPARISON_MD, FIGURES_DIR
-
     if out_dir.exists() and not out_dir.is_dir():
         raise CampaignError(f"{out_dir}: exists and is not a folder; choose another --out")
     remove_stale_files(out_dir)
-    allowed = {*names, *(f".{n}.lock" for n in names), COMPARISON_JSON, COMPARISON_MD, FIGURES_DIR}
+    allowed = {*names, *(f".{n}.lock" for n in names), *_comparison_files(), OUTPUT_RECORD}
     other = sorted(p.name for p in out_dir.iterdir() if p.name not in allowed) if out_dir.is_dir() else []
     if other:
         raise CampaignError(f"{out_dir}: holds {', '.join(other[:3])}{' …' if len(other) > 3 else ''}, which a "
                             f"comparison of {', '.join(names)} does not write; choose another --out")
+    foreign = foreign_entry(out_dir, only=_comparison_files()) if out_dir.is_dir() else None
+    if foreign is not None:  # a file of a comparison's name that this comparison did not write is never replaced
+        raise CampaignError(f"{out_dir}: holds {foreign}; choose another --out")
