@@ -131,3 +131,12 @@ def full_case(request, cases) -> Case:
 def under_case(request, cases) -> Case:
     """The underactuated systems."""
     return cases[request.param]
+
+
+@pytest.fixture(scope="module")
+def module_synthesis_cache(tmp_path_factory):
+    """A synthesis and path-check cache of the test module's own (``COOPMANIP_CACHE``), so that what a module
+    tests does not depend on what the user's cache holds."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("COOPMANIP_CACHE", str(tmp_path_factory.mktemp("synthesis-cache")))
+        yield

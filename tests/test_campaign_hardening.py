@@ -21,7 +21,6 @@ Runs are a few control steps long: what is tested is the handling, not the dynam
 from __future__ import annotations
 
 import contextlib
-import io
 import json
 import math
 import os
@@ -39,6 +38,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from cli_in_process import BUG, cli
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -54,30 +54,15 @@ from coopmanip.campaign.runner import (
     scheduler_address,
 )
 from coopmanip.campaign.uncertainty import FIELDS, MAX_LINE, UncertaintyError, parse_uncertainty
-from coopmanip.cli import main
 from coopmanip.experiments.scenario import load_scenario
 from coopmanip.kernels.loop import BLOCK
 from coopmanip.plant import STATUS_NONFINITE, STATUS_SPEED, STATUS_UNREACHABLE, Plant, SimulationError
 
 SRC = Path(coopmanip.__file__).resolve().parents[1]
 SHORT = "simulation.duration=0.02"  # 20 control steps
-#: What the command line's last line of defence says (an error no layer turned into a user error).
-BUG = "this is a coopmanip bug"
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _cache(tmp_path_factory):
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("COOPMANIP_CACHE", str(tmp_path_factory.mktemp("synthesis-cache")))
-        yield
-
-
-def cli(argv) -> tuple[int, str, str]:
-    """``coopmanip ARGV`` in this process: exit status, stdout, stderr."""
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = main([str(a) for a in argv])
-    return code, out.getvalue(), err.getvalue()
+pytestmark = pytest.mark.usefixtures("module_synthesis_cache")
 
 
 def _env(**extra) -> dict[str, str]:

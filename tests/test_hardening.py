@@ -18,7 +18,6 @@ from __future__ import annotations
 import contextlib
 import copy
 import datetime
-import io
 import json
 import math
 import os
@@ -38,13 +37,13 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from cli_in_process import BUG, cli
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from pydantic import BaseModel
 
 import coopmanip
 from coopmanip.campaign.uncertainty import FIELDS as UNCERTAIN_QUANTITIES
-from coopmanip.cli import main
 from coopmanip.experiments.scenario import Scenario, load_scenario, read_scenario_data
 from coopmanip.io.results import load_run
 
@@ -53,24 +52,10 @@ SHORT = "simulation.duration=0.02"
 #: The bundled scenario whose [controller] table has each kind's keys, and what keeps a valid draw quick.
 BASES = {"game": ("uarm2-full-game", []), "lpv": ("uarm2-full-lpv", ["controller.grid_points=2"]),
          "computed-torque": ("uarm2-full-computed-torque", []), "hybrid": ("uarm2-under-hybrid", [])}
-#: What the command line's last line of defence says (an error no layer turned into a user error).
-BUG = "this is a coopmanip bug"
 SRC = Path(coopmanip.__file__).resolve().parents[1]
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _cache(tmp_path_factory):
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("COOPMANIP_CACHE", str(tmp_path_factory.mktemp("synthesis-cache")))
-        yield
-
-
-def cli(argv) -> tuple[int, str, str]:
-    """``coopmanip ARGV`` in this process: exit status, stdout, stderr."""
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = main([str(a) for a in argv])
-    return code, out.getvalue(), err.getvalue()
+pytestmark = pytest.mark.usefixtures("module_synthesis_cache")
 
 
 def _env() -> dict[str, str]:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import copy
-import io
 import json
 import math
 import os
@@ -21,10 +20,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_in_process import BUG, cli
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from coopmanip.cli import main
 from coopmanip.experiments.calibration import CalibrationError, calibrate_friction
 from coopmanip.experiments.scenario import (
     ScenarioError,
@@ -49,22 +48,9 @@ from coopmanip.synthesis.lpv import (
 
 #: Short runs: what is tested is the handling of the input, not the dynamics.
 SHORT = "simulation.duration=0.02"
-BUG = "this is a coopmanip bug"
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _cache(tmp_path_factory):
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("COOPMANIP_CACHE", str(tmp_path_factory.mktemp("synthesis-cache")))
-        yield
-
-
-def cli(argv) -> tuple[int, str, str]:
-    """``coopmanip ARGV`` in this process: exit status, stdout, stderr."""
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = main([str(a) for a in argv])
-    return code, out.getvalue(), err.getvalue()
+pytestmark = pytest.mark.usefixtures("module_synthesis_cache")
 
 
 def _sets(overrides) -> list[str]:
