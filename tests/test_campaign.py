@@ -240,6 +240,7 @@ def test_batched_path_agrees_with_single_runs(reference, inputs, spec):
         assert rows[i]["final_error"] == pytest.approx(final, rel=1e-12)
 
 
+@pytest.mark.slow
 def test_results_do_not_depend_on_chunks_or_workers(tmp_path, reference, inputs, spec):
     from distributed import LocalCluster
 
@@ -257,6 +258,7 @@ def test_results_do_not_depend_on_chunks_or_workers(tmp_path, reference, inputs,
         assert same_table(t, ref)
 
 
+@pytest.mark.slow
 def test_resume_skips_finished_chunks_and_loses_nothing(tmp_path, reference, inputs, spec):
     _, ref = reference
     out = tmp_path / "resume"
@@ -371,6 +373,7 @@ def test_gamma_alone_does_not_change_the_paper_weights_loop(tmp_path):
         np.testing.assert_allclose(t.column("L2_x").to_numpy(), runs[0].column("L2_x").to_numpy(), rtol=1e-9)
 
 
+@pytest.mark.slow
 def test_worst_case_tracking_error_falls_with_gamma(tmp_path):
     """The attenuation γ can only go below √λ_max(R) (R < γ²I, eq. 27); the family R = γ²/2 · I
     (paper Q1, Q2, Q12) lowers γ by raising the feedback R⁻¹. Over identical draws of the
@@ -462,6 +465,7 @@ def test_campaign_inputs_check_the_task_path_over_the_same_horizon_as_a_run(monk
 # --- a bundled scenario through the command line ------------------------------------------------
 
 
+@pytest.mark.slow
 def test_cli_runs_a_scenario_and_refuses_bad_input(tmp_path, capsys, monkeypatch):
     from coopmanip.campaign.cli import main
 
@@ -488,6 +492,7 @@ def test_cli_runs_a_scenario_and_refuses_bad_input(tmp_path, capsys, monkeypatch
         assert code == 2 and len(err) == 1 and words in err[0] and "Traceback" not in err[0], (bad, err)
 
 
+@pytest.mark.slow
 def test_cli_reads_the_uncertainty_table_of_a_scenario_file(tmp_path, capsys):
     from coopmanip.campaign.cli import main
 

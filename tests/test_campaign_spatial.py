@@ -105,6 +105,7 @@ def test_a_spatial_draw_changes_links_object_friction_and_disturbance(inputs):
                                rtol=1e-15)
 
 
+@pytest.mark.slow
 def test_spatial_campaign_rows_replay_as_single_runs_and_ignore_chunking(tmp_path, inputs):
     assert not uses_batched_kernel(inputs)
     spec = parse_uncertainty(SPATIAL_DEFAULT_UNCERTAINTY)
@@ -125,6 +126,7 @@ def test_spatial_campaign_rows_replay_as_single_runs_and_ignore_chunking(tmp_pat
     assert (ix.L2_x, ix.E_tau, ix.E_h_oS) == (rows[2]["L2_x"], rows[2]["E_tau"], rows[2]["E_h_oS"])
 
 
+@pytest.mark.slow
 def test_spatial_campaign_resumes_without_recomputing(tmp_path, inputs):
     spec = parse_uncertainty({"coulomb": {"dist": "uniform", "low": 0.5, "high": 1.5}})
     first = run_campaign(inputs, spec, samples=2, seed=1, out_dir=tmp_path, chunk_size=1, scheduler="inline")
@@ -145,6 +147,7 @@ def test_planar_grasp_offsets_are_refused_for_a_spatial_campaign(tmp_path, input
     assert "planar" in str(err.value) and not (tmp_path / "x").exists()
 
 
+@pytest.mark.slow
 def test_cli_spatial_campaign_on_dask_matches_the_inline_one(tmp_path, capsys):
     from coopmanip.campaign.cli import main
 

@@ -151,6 +151,7 @@ def test_compare_prints_one_table(capsys):
     assert out[4].startswith("game theory: with scalar R, gamma drops out of the loop")  # SPEC §6
 
 
+@pytest.mark.slow
 def test_reproduce_quick_writes_the_report_and_every_case(tmp_path, capsys):
     out = tmp_path / "repro"
     assert main(["reproduce", "--quick", "--out", str(out), *SHORT, "-q"]) == 0
@@ -194,6 +195,7 @@ def test_reproduce_reports_a_failing_case_and_runs_the_others(tmp_path, capsys, 
     assert data["findings"]["hybrid_costs_more"]["ours"]["holds"] is None  # not evaluated without the case
 
 
+@pytest.mark.slow
 def test_reproduce_diagnostics_measure_the_explanations():
     """The "why" section's numbers come from runs: without disturbances squeeze control must lower E[h_oS]
     (the integral law drives λ_Sc to 0, eq. 15), unfiltered measured and plant squeeze agree, the residual

@@ -119,6 +119,7 @@ def _l2_ratio(t, z2, w):
 
 
 @pytest.mark.parametrize("under", [False, True], ids=["full", "under"])
+@pytest.mark.slow
 def test_game_theory_attenuation_below_gamma(under, game):
     """Eq. (26): ∫(x̃ᵀQx̃ + uᵀRu) ≤ γ² ∫ wᵀw with w = M̂ T11 M̂⁻¹ τ̂_d and x̃(0) = 0 (paper §5)."""
     t, e, de, xt, tau_d, M = _disturbed_run(GameTheoryLaw(game), under)
@@ -130,6 +131,7 @@ def test_game_theory_attenuation_below_gamma(under, game):
 
 
 @pytest.mark.parametrize("under", [False, True], ids=["full", "under"])
+@pytest.mark.slow
 def test_lpv_attenuation_below_gamma(under, lpv):
     """Eq. (18): ‖z‖₂ ≤ γ ‖w‖₂ with z = [x̃; u], w = M̂⁻¹ τ̂_d (eq. 22), x̃(0) = 0; ρ stays in P."""
     t, e, de, xt, tau_d, M = _disturbed_run(LpvLaw(lpv), under)

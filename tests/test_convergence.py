@@ -162,6 +162,7 @@ def indexes_at(experiment, substeps: int, duration: float) -> np.ndarray:
     # The whole 5 s run takes ≈ 5× longer and converges alike (measured: < 1e-5 % at 5 against 20).
     ("ur5e-full-game", 1.0),
 ])
+@pytest.mark.slow
 def test_indexes_converged_at_the_chosen_step(name, duration):
     """L2[x̃], E[τ] and E[h_oS] change by less than 0.05 % when the plant's step is halved from the
     one the rule picks (the rule itself being at h λ_max ≤ 1.39 on every bundled case)."""

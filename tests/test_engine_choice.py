@@ -43,6 +43,7 @@ def test_the_engine_rule_for_each_system_and_task_kind():
     assert choose_engine(system, waypoints) == "reference"
 
 
+@pytest.mark.slow
 def test_a_planar_waypoint_task_runs_as_given_by_default_and_the_compiled_engine_refuses_it():
     """simulate() without an engine tracks the waypoint path it records (it tracked the straight line
     from start to end, 10 mm off at the middle waypoint here, without a word). Computed torque with

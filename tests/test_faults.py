@@ -80,6 +80,7 @@ def test_the_transient_grows_with_the_detection_delay():
     assert all(a < b for a, b in zip(peaks, peaks[1:])), peaks
 
 
+@pytest.mark.slow
 def test_replaying_the_delivered_torques_through_the_plant_gives_the_run_back():
     """The plant alone, driven by the recorded ``tau_applied`` (held per period), retraces the
     object's path: the record is what the actuators did. Both integrate the same RK4 steps
@@ -94,6 +95,7 @@ def test_replaying_the_delivered_torques_through_the_plant_gives_the_run_back():
     assert np.all(traj.tau_applied[round(T_F / DT):, 0] == 0.0)
 
 
+@pytest.mark.slow
 def test_compiled_equals_reference_with_a_fault_and_a_switch():
     kw = dict(truth=uarm2_system(viscous=(0.02,) * 3, coulomb=(0.03,) * 3), disturbance=paper_disturbance(),
               duration=0.2, sensors=SensorNoise(q=1e-4, dq=1e-3, h=1e-2))

@@ -172,6 +172,7 @@ def test_frame_indices_subsample_and_keep_duration():
 
 
 @pytest.mark.parametrize("build", [lambda: two_arm_model(underactuated=True), three_arm_model])
+@pytest.mark.slow
 def test_run_figures_are_valid_pngs(tmp_path, build, capfd, caplog):
     model_and_elbows = build()
     traj = synthetic_run(model_and_elbows)
@@ -183,6 +184,7 @@ def test_run_figures_are_valid_pngs(tmp_path, build, capfd, caplog):
     assert no_temp_files(tmp_path / "figures")
 
 
+@pytest.mark.slow
 def test_run_figures_from_npz_without_model(tmp_path):
     traj = synthetic_run(two_arm_model())
     np.savez(tmp_path / "trajectory.npz", **traj)
@@ -233,6 +235,7 @@ def test_comparison_figure_refuses_unknown_quantity(tmp_path):
 
 
 @pytest.mark.parametrize("build", [lambda: two_arm_model(underactuated=True), three_arm_model])
+@pytest.mark.slow
 def test_animation_is_a_gif(tmp_path, build, capfd, caplog):
     model_and_elbows = build()
     traj = synthetic_run(model_and_elbows, n=501)
@@ -246,6 +249,7 @@ def test_animation_is_a_gif(tmp_path, build, capfd, caplog):
     assert no_temp_files(tmp_path)
 
 
+@pytest.mark.slow
 def test_animation_duration_option(tmp_path):
     me = two_arm_model()
     path = write_animation(synthetic_run(me, n=101), me[0], tmp_path / "short.gif", fps=10, duration_s=2.0)
@@ -253,6 +257,7 @@ def test_animation_duration_option(tmp_path):
         assert im.n_frames == 20 and im.info["duration"] == 100
 
 
+@pytest.mark.slow
 def test_figures_drawn_by_worker_processes_are_the_same_bytes(tmp_path):
     """`render_all` draws jobs on several processes (how `coopmanip reproduce` draws its cases): the files
     equal those drawn in this process, byte for byte, and a failing job is returned, not raised."""

@@ -188,6 +188,7 @@ def _check_outcome(code: int, err: str, out: Path, *, field: str, left: list[str
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(leaf=st.sampled_from(SET_LEAVES), text=VALUES)
+@pytest.mark.slow
 def test_a_bad_override_of_any_field_is_one_line_exit_2_and_writes_nothing(leaf, text):
     kind, key = leaf
     scenario, fast = BASES[kind or "game"]
@@ -276,6 +277,7 @@ UNCERTAINTY_KEYS = [f"uncertainty.{q}{'.' + k if k else ''}" for q in UNCERTAIN_
 
 @settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(key=st.sampled_from(UNCERTAINTY_KEYS), text=VALUES)
+@pytest.mark.slow
 def test_a_bad_uncertainty_value_is_one_line_exit_2_and_writes_nothing(key, text):
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "campaign"
@@ -320,6 +322,7 @@ def _bitwise_equal(a: pa.Table, b: pa.Table) -> bool:
     return True
 
 
+@pytest.mark.slow
 def test_a_campaign_survives_the_loss_of_its_only_worker(tmp_path):
     """The worker is killed (SIGKILL) once the first chunk is in; its nanny starts another, the chunk it was
     running is run again, and the results are those of an undisturbed run, bit for bit."""
@@ -384,6 +387,7 @@ def _wait_for(condition, what: str, timeout: float = 180.0, process: subprocess.
         time.sleep(0.005)
 
 
+@pytest.mark.slow
 def test_a_lost_scheduler_keeps_the_finished_chunks_and_the_same_command_resumes(tmp_path):
     """The worker is stopped once a chunk is in, then the scheduler killed: one line, exit status 2, naming the
     chunks kept and the command to run again; run again (a new scheduler on the same address) it finishes
@@ -443,6 +447,7 @@ def _killed_while_writing(parent: Path, sig: int, delay: float = 0.2) -> subproc
     return run
 
 
+@pytest.mark.slow
 def test_a_killed_run_leaves_nothing_after_the_next_command(tmp_path):
     parent = tmp_path / "runs"
     parent.mkdir()
@@ -456,6 +461,7 @@ def test_a_killed_run_leaves_nothing_after_the_next_command(tmp_path):
 
 
 @pytest.mark.parametrize("delay", [0.0, 0.2, 0.8])
+@pytest.mark.slow
 def test_a_terminated_run_exits_143_and_leaves_nothing(tmp_path, delay):
     """At 0.2 s the signal often lands in the import of the figures module, which it made fail with an
     ImportError: the run went on without figures and exited 0."""
@@ -507,6 +513,7 @@ def _edit_arrays(json_path: Path, npz_path: Path) -> None:
 @pytest.mark.parametrize("edit, why", [(_edit_gamma, "its record was edited or damaged"),
                                        (_truncate_record, "unreadable record"),
                                        (_edit_arrays, "its arrays were edited or damaged")])
+@pytest.mark.slow
 def test_an_edited_synthesis_cache_entry_is_solved_again_with_one_warning(tmp_path, monkeypatch, edit, why):
     """synthesis/cache.py digests the whole entry (JSON and arrays): an edit is one warning line, the law is
     solved again (the same γ) and the entry rewritten, so the next command is a clean hit."""
@@ -657,6 +664,7 @@ def test_out_dot_is_refused_in_an_empty_folder_and_in_a_run(tmp_path, monkeypatc
 
 
 @pytest.mark.parametrize("nu", ["[0, 0, 0]", "[5e-324, 5e-324, 5e-324]"])
+@pytest.mark.slow
 def test_a_run_whose_rate_bound_is_zero_is_written_and_read_back(tmp_path, nu):
     """ν = 0 is allowed (the schema's ≥ 0) and ν = 5e-324° is 0 rad: the run's summary held a bound that
     ``coopmanip report`` refused as damaged, after divide-by-zero warnings."""

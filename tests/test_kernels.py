@@ -94,6 +94,7 @@ def test_compiled_equals_reference_three_arms(three_arm_under):
 
 
 @pytest.mark.parametrize("under", [False, True], ids=["full", "under"])
+@pytest.mark.slow
 def test_compiled_controller_step_equals_reference(under):
     system = uarm2_system(underactuated=under)
     ctl = CooperativeController(system, paper_task(), _game_law(), SqueezeLaw(0.9, 0.0), 1e-3)

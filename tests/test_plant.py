@@ -146,6 +146,7 @@ def test_constrained_dynamics_agrees_with_reduced_equation_and_newton_euler(case
 # ---------------------------------------------------------------- energy
 
 
+@pytest.mark.slow
 def test_energy_is_conserved_without_torque_friction_or_disturbance(uarm_full):
     """5 s (the task's duration, as the issue asks) at dt = 5 ms instead of 1 ms, to fit the test budget
     (1000 RK4 steps ≈ 3 s). Constraint forces do no work (Φ θ̇ = 0), so KE is constant; RK4's energy

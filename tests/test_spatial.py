@@ -351,6 +351,7 @@ def test_game_theory_lyapunov_function_decreases(which, two, under):
 
 
 @pytest.mark.parametrize("which", ["two", "three"])
+@pytest.mark.slow
 def test_commanded_squeeze_in_closed_loop(which, two, three):
     """The squeeze law (eq. 13, λ_c = λ^d + K_i ∫(λ^d − λ) dt) with a non-zero λ^d in every one of the
     6(m − 1) components, computed torque, nominal plant, 0.1 s: the squeeze the plant shows (true h_oS
@@ -375,7 +376,7 @@ def test_compiled_paths_refuse_spatial_systems(two):
     ctl = CooperativeController(two, box_task(), ComputedTorqueLaw(np.full(6, 100.0), np.full(6, 20.0)), None,
                                 dt=1e-3)
     with pytest.raises(ValueError, match=r"engine='compiled'.*use engine='reference'"):
-        simulate(Plant(two), ctl, 0.01)
+        simulate(Plant(two), ctl, 0.01, engine="compiled")
     with pytest.raises(ValueError, match=r"CompiledController: .* planar analytic arms"):
         CompiledController(ctl)
 

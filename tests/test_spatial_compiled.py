@@ -87,6 +87,7 @@ def test_pose_error_is_the_arm_interface_error():
     assert err == np.abs(e).max()
 
 
+@pytest.mark.slow
 def test_tip_solver_is_newton_inverse_kinematics(two):
     """The lockstep solver reaches the generic iteration's solution (round-off) from near and far seeds."""
     arm = two.arms[0]
@@ -317,6 +318,7 @@ def test_closed_loop_is_the_numpy_closed_loop():
         np.testing.assert_allclose(getattr(fast, name), want, atol=1e-11 * (1 + np.abs(want).max()), err_msg=name)
 
 
+@pytest.mark.slow
 def test_plant_controller_and_state_pickle_and_rebuild_their_workspaces(two):
     """A campaign sends plants and controllers to other processes: pickled without their workspaces (whose
     views point into this process's Pinocchio data), rebuilt on unpickling, they step identically."""

@@ -275,6 +275,7 @@ def test_spatial_run_directory_is_checkable_without_coopmanip(tmp_path):
     assert residuals["newton"] < 1e-2
 
 
+@pytest.mark.slow
 def test_spatial_figures_animation_and_report(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["run", "ur5e-full-game", "--set", "simulation.duration=0.02", "--out", str(out), "--animate",

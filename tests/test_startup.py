@@ -139,6 +139,7 @@ print(seen)
 """
 
 
+@pytest.mark.slow
 def test_the_compile_notice_comes_on_a_cache_miss_only(tmp_path):
     """A coopmanip kernel compiled in a fresh process is announced once (numba's compile event); the next
     process loads it from the disk cache and announces nothing."""
@@ -186,6 +187,7 @@ def test_building_the_parser_loads_no_heavy_library(tmp_path):
     assert "numba" not in loaded and "coopmanip.experiments.scenario" not in loaded
 
 
+@pytest.mark.slow
 def test_a_planar_run_without_figures_loads_neither_spatial_kernels_nor_solvers_nor_plots(tmp_path):
     loaded = _loaded_after(f"""
         from coopmanip.cli import main

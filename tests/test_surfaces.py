@@ -98,6 +98,7 @@ def _fast(name: str) -> list[str]:
     return PLANAR_LPV_FAST if sc.controller.kind == "lpv" and not sc.system.spatial else []
 
 
+@pytest.mark.slow
 def test_every_bundled_scenario_synthesizes_runs_reports_and_compares(tmp_path):
     """synthesize, run, report and compare on every scenario ``coopmanip list`` names (spatial quasi-LPV ones
     ended in "unexpected ValueError: rho must have shape (1,), got (3,)": F(0) was sized for the plane)."""

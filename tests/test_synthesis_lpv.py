@@ -287,12 +287,14 @@ def test_backoff_trades_attenuation_for_a_smaller_gain(coarse):
     assert coarse.epsilon > 10 * coarse.options.x_min
 
 
+@pytest.mark.slow
 def test_a_looser_floor_on_X_lowers_gamma_min(coarse):
     """γ_min → 1 as x_min → 0 (B1 = B2): a larger floor gives a larger γ_min."""
     tight = synthesize_lpv(a_of_rho, **MATS, options=LpvOptions(grid_points=2, x_min=0.05))
     assert tight.gamma_min > coarse.gamma_min > 1.0
 
 
+@pytest.mark.slow
 def test_cvxpy_interface_agrees_with_direct_clarabel(coarse):
     """A second formulation path (cvxpy's canonicalisation) gives the same optimum.
 
@@ -316,6 +318,7 @@ def _bumped(r):
     return a
 
 
+@pytest.mark.slow
 def test_failing_check_points_are_added_and_resolved():
     res = synthesize_lpv(_bumped, **MATS, options=LpvOptions(grid_points=2))
     assert res.refinements >= 1
@@ -324,6 +327,7 @@ def test_failing_check_points_are_added_and_resolved():
     assert res.certificate.passed
 
 
+@pytest.mark.slow
 def test_uncertifiable_gain_is_refused():
     with pytest.raises(SynthesisError, match="no certified gain.*check grid"):
         synthesize_lpv(_bumped, **MATS, options=LpvOptions(grid_points=2, max_refinements=0))
@@ -406,6 +410,7 @@ def test_time_limit_is_reported():
 # ---------------------------------------------------------------------------
 # Disk cache (coopmanip.synthesis.cache; the numerical synthesis touches no file)
 # ---------------------------------------------------------------------------
+@pytest.mark.slow
 def test_the_numerical_synthesis_writes_no_file(tmp_path, monkeypatch):
     monkeypatch.setenv("COOPMANIP_CACHE", str(tmp_path / "cache"))
     monkeypatch.setenv("HOME", str(tmp_path / "home"))
@@ -471,6 +476,7 @@ def test_corrupt_cache_entry_is_refused_and_recomputed(tmp_path):
     _solved_again_with_a_warning(tmp_path, first, "arrays were edited or damaged")
 
 
+@pytest.mark.slow
 def test_an_edited_gamma_in_the_record_is_detected(tmp_path):
     """A larger γ would still pass the LMIs (19); only the digest of the record can catch it."""
     first, json_path, _ = _cached_entry(tmp_path)
@@ -480,6 +486,7 @@ def test_an_edited_gamma_in_the_record_is_detected(tmp_path):
     _solved_again_with_a_warning(tmp_path, first, "record was edited or damaged")
 
 
+@pytest.mark.slow
 def test_edited_arrays_are_detected(tmp_path):
     first, _, npz = _cached_entry(tmp_path)
     with np.load(npz, allow_pickle=False) as z:
@@ -488,6 +495,7 @@ def test_edited_arrays_are_detected(tmp_path):
     _solved_again_with_a_warning(tmp_path, first, "arrays were edited or damaged")
 
 
+@pytest.mark.slow
 def test_a_consistently_forged_record_must_still_certify(tmp_path):
     """Digests recomputed after the edit: the re-certification on eq. (19) refuses γ below γ_min."""
     first, json_path, _ = _cached_entry(tmp_path)

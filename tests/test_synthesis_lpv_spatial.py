@@ -200,6 +200,7 @@ def planar_subset(tmp_path_factory):
     return lpv_design(spec, uarm2_system(), paper_task(), cache_dir=tmp_path_factory.mktemp("planar"))
 
 
+@pytest.mark.slow
 def test_planar_default_schedule_is_the_papers_full_set(tmp_path):
     """No schedule in the plane: ρ = (x̃, ỹ, φ̃) with the paper's basis [1, ρ_x, ρ_y, cos ρ_φ] and
     bounds, the same problem (so the same X_j, bit for bit) as naming the three coordinates."""

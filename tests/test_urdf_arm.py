@@ -363,6 +363,7 @@ def test_planar_urdf_system_gives_the_same_chain_terms():
     np.testing.assert_allclose(acc_u.h, acc_a.h, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_planar_urdf_system_gives_the_same_closed_loop_run():
     """The paper's underactuated game-theory case with friction and the paper's disturbances, 0.3 s at
     1 ms, reference engine, analytic arms vs their URDF twins: the same run to 1e-10 (m, rad, N m, N).

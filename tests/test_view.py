@@ -323,6 +323,7 @@ def _check_page(page: Page, scene: dict | None) -> None:
 
 
 @pytest.mark.parametrize("which", ["planar_run", "spatial_run"])
+@pytest.mark.slow
 def test_page_draws_the_arms_and_plays(browser, which, request, tmp_path):
     run = request.getfixturevalue(which)
     written = write_view(load_run(run), tmp_path / "view.html")
