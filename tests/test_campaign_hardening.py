@@ -489,6 +489,7 @@ def _chunks(out: Path) -> list[str]:
 
 
 @pytest.mark.parametrize("how", ["ctrl-c", "sigterm", "sigkill"])
+@pytest.mark.slow
 def test_an_interrupted_spatial_campaign_ends_in_one_line_and_resumes_to_the_same_numbers(tmp_path, how,
                                                                                           spatial_inputs):
     """Ctrl-C (SIGINT to the process group: the command and its Dask workers), SIGTERM to the command, or the
@@ -527,6 +528,7 @@ def test_an_interrupted_spatial_campaign_ends_in_one_line_and_resumes_to_the_sam
     assert same_bits(pq.read_table(resumed.results), pq.read_table(undisturbed.results))
 
 
+@pytest.mark.slow
 def test_a_spatial_campaign_survives_the_loss_of_a_worker_mid_run(tmp_path, spatial_inputs):
     """The only worker is killed (SIGKILL) once the first sample is in; its nanny starts another, the samples
     it was running run again, and the rows are those of an undisturbed campaign, bit for bit."""
@@ -554,6 +556,7 @@ def test_a_spatial_campaign_survives_the_loss_of_a_worker_mid_run(tmp_path, spat
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+@pytest.mark.slow
 def test_a_very_large_campaign_ends_promptly_on_a_signal(tmp_path, sig):
     """A million samples on two workers, stopped once the first chunk is in: one line, the signal's status, the
     finished chunks kept (what a resumed run skips), nothing left in the temporary folder. (The wait for the end
