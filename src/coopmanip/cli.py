@@ -44,10 +44,11 @@ overrides:
 
 run directory (coopmanip run ... --out DIR):
   summary.json    scenario, configuration, controller, synthesis, indexes, t_r,
-                  rho/nu validity check, seed, versions, resolved scenario
+                  rho/nu validity check, seed, versions, resolved scenario, engine,
+                  plant_step (s), plant_substeps and plant_step_rule (the plant's RK4 step)
   model.json      {"plant": M, "nominal": M}: arms, object, gravity (SI, radians)
-  trajectory.npz  plain arrays t, x_o, x_o_des, dx_o, dx_o_des, q, dq, tau, tau_d,
-                  h, h_oS (time on axis 0; no pickle)
+  trajectory.npz  plain arrays t, x_o, x_o_des, dx_o, dx_o_des, q, dq, tau, tau_applied,
+                  tau_d, h, h_oS (time on axis 0; no pickle)
   figures/*.png   the run's figures
   .coopmanip-output.json  the digest of every file: --force replaces only a folder
                   whose files it lists, unchanged (else it refuses, naming the file)
