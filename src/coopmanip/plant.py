@@ -49,6 +49,7 @@ from typing import Callable
 import numpy as np
 
 from coopmanip.model.interface import KinematicsError
+from coopmanip.model.chain_step import PERIOD_OK
 from coopmanip.model.spatial_chain import SpatialChain, has_spatial_chain
 from coopmanip.model.system import CooperativeSystem, chain_terms, joint_state
 
@@ -454,8 +455,45 @@ class Plant:
         held.tau, held.acc = tau, acc
         return acc
 
+    def _stage_torques(self, t: float, tau, h: float, substeps: int) -> np.ndarray:
+        """The applied torque (``tau`` + the disturbance) at the stage times ``t + j h / 2``, j = 0 … 2N, the
+        times formed as :meth:`_step_spatial_reference` forms them."""
+        rows = np.empty((2 * substeps + 1, len(tau)))
+        if self.disturbance is None:
+            rows[...] = tau
+            return rows
+        for k in range(substeps):
+            rows[2 * k] = tau + self.tau_d(t)
+            rows[2 * k + 1] = tau + self.tau_d(t + h / 2)
+            t = t + h
+        rows[2 * substeps] = tau + self.tau_d(t)
+        return rows
+
     def _step_spatial(self, state: PlantState, tau, dt: float) -> PlantState:
-        """:meth:`step` through :class:`~coopmanip.model.spatial_chain.SpatialChain`: the same RK4 stages.
+        """:meth:`step` through :class:`~coopmanip.model.spatial_chain.SpatialChain`: every substep of the period
+        in one compiled call (:func:`~coopmanip.model.chain_step.plant_period`), the arms on the compiled
+        rigid-body kernels; the same stages, seeds and equations as :meth:`_step_spatial_reference`, which
+        takes the period over where the compiled call stops (a refusal: it words it)."""
+        chain, substeps = self._chain, self._substeps(state, dt)
+        h = dt / substeps
+        held = state.evaluation
+        J = held.J_tip if held is not None and held.chain is chain else None
+        status, x, v, q, dq, J = chain.period(state.x_o, state.dx_o, state.q, state.dq, J,
+                                              self._stage_torques(state.t, tau, h, substeps), h)
+        if status != PERIOD_OK:
+            return self._step_spatial_reference(state, tau, dt)
+        t = state.t
+        for _ in range(substeps):
+            t = t + h
+        if np.abs(dq).max() > self.max_speed or np.abs(v).max() > self.max_speed:
+            raise SimulationError(
+                f"t = {t:.4f} s: joint speed {np.abs(dq).max():.3g} exceeds {self.max_speed:g}; the run diverged"
+            )
+        return PlantState(t, x, v, q, dq, _Held(chain, J))
+
+    def _step_spatial_reference(self, state: PlantState, tau, dt: float) -> PlantState:
+        """:meth:`step` through :class:`~coopmanip.model.spatial_chain.SpatialChain` stage by stage, Pinocchio per
+        arm: the oracle of :meth:`_step_spatial`, and the path that words its refusals.
 
         The stages' states and accelerations live in one array (``x, v, a1 … a4, x_k, v_k``,
         :func:`~coopmanip.model.chain_kernels.rk4_stage`, the same expressions as the generic
@@ -467,13 +505,14 @@ class Plant:
         """
         chain, substeps = self._chain, self._substeps(state, dt)
         h = dt / substeps
-        t, q, dq, J = state.t, state.q, state.dq, None
+        held = state.evaluation
+        t, q, dq = state.t, state.q, state.dq
+        J = held.J_tip if held is not None and held.chain is chain else None
+        if J is None:
+            J = np.array([arm.tip_jacobian(q[6 * i: 6 * i + 6]) for i, arm in enumerate(chain.arms)])
         rk = chain.rk4_start(state.x_o, state.dx_o)
         for k in range(substeps):
-            if k:
-                a1 = chain.accelerations(chain.evaluate(rk[0], rk[1], q, dq, J), tau + self.tau_d(t))
-            else:
-                a1 = self._accelerations(state, tau + self.tau_d(t))
+            a1 = chain.accelerations(chain.evaluate_reference(rk[0], rk[1], q, dq, J), tau + self.tau_d(t))
             rk[2] = a1.ddx_o
             x, B, c = rk[0].copy(), a1.B, a1.c
             tau_mid = tau + self.tau_d(t + h / 2)

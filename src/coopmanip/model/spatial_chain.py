@@ -36,6 +36,7 @@ from coopmanip.model.chain_kernels import (
     reduced_chain,
     rk4_stage,
 )
+from coopmanip.model.chain_step import arm_evaluation, plant_model, plant_period, plant_work
 from coopmanip.model.interface import KinematicsError
 from coopmanip.model.objects import PITCH_MARGIN, SpatialObject, check_pitch_margin
 from coopmanip.model.system import ReducedDynamics
@@ -131,6 +132,8 @@ class SpatialChain:
         self._dynamics = tuple(a.dynamics_function(self.gravity) for a in self.arms)
         self._terms = tuple(a.terms_function(self.gravity) for a in self.arms)
         self.n_q = system.n_q
+        self._model = plant_model(system)  # the arms packed for the compiled rigid-body kernels
+        self._work = plant_work(m)
 
     def joints(self, x_o, dx_o, q_seed):
         """``(q, q̇, J_tip)`` holding the object at ``(x_o, ẋ_o)``: Newton from ``q_seed`` (continuity).
@@ -150,8 +153,19 @@ class SpatialChain:
             raise np.linalg.LinAlgError("Singular matrix")
         return q, dq, J_tip
 
-    def evaluate(self, x_o, dx_o, q, dq, J_tip) -> ChainEvaluation:
-        """Each arm's ``M``, ``C q̇ + g`` and ``J̇ q̇`` at ``(q, q̇)`` (Pinocchio), with the given tip Jacobians."""
+    def evaluate(self, x_o, dx_o, q, dq, J_tip=None) -> ChainEvaluation:
+        """Each arm's ``M``, ``C q̇ + g`` and ``J̇ q̇`` at ``(q, q̇)`` (the compiled rigid-body kernels,
+        :func:`~coopmanip.model.chain_step.arm_evaluation`), with the given tip Jacobians (the inverse
+        kinematics') or, with ``J_tip=None``, those at ``q``."""
+        m = self.m
+        q, dq = np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(dq, dtype=float)
+        M, bias, g, J, tip_acc = np.empty((m, 6, 6)), np.empty((m, 6)), np.empty((m, 6)), np.empty((m, 6, 6)), \
+            np.empty((m, 6))
+        arm_evaluation(self._model, self._work.arms, q, dq, M, bias, g, J, tip_acc)
+        return ChainEvaluation(x_o, dx_o, q, dq, J if J_tip is None else J_tip, M, bias, tip_acc)
+
+    def evaluate_reference(self, x_o, dx_o, q, dq, J_tip) -> ChainEvaluation:
+        """:meth:`evaluate` by Pinocchio (``computeAllTerms`` per arm): the oracle of the compiled terms."""
         m = self.m
         M = np.empty((m, 6, 6))
         bias = np.empty((m, 6))
@@ -162,12 +176,21 @@ class SpatialChain:
         return ChainEvaluation(x_o, dx_o, q, dq, J_tip, M, bias, tip_acc)
 
     def evaluate_state(self, x_o, dx_o, q, dq) -> ChainEvaluation:
-        """:meth:`evaluate` at joints already known (the tip Jacobians from Pinocchio)."""
-        J_tip = np.empty((self.m, 6, 6))
-        for i, arm in enumerate(self.arms):
-            J_tip[i] = arm.tip_jacobian(q[6 * i: 6 * i + 6])
-        return self.evaluate(np.asarray(x_o, float), np.asarray(dx_o, float), np.asarray(q, float),
-                             np.asarray(dq, float), J_tip)
+        """:meth:`evaluate` at joints already known, the tip Jacobians at ``q``."""
+        return self.evaluate(np.asarray(x_o, float), np.asarray(dx_o, float), q, dq)
+
+    def period(self, x_o, dx_o, q, dq, J_tip, tau, h: float):
+        """The RK4 substeps of one control period in one compiled call (:func:`~coopmanip.model.chain_step.plant_period`):
+        ``tau`` (2N + 1, 6m) the applied torque at the stage times, ``J_tip`` the tip Jacobians at ``q`` or
+        ``None``. Returns ``(status, x_o, ẋ_o, q, q̇, J_tip)`` at the period's end (fresh arrays; the state is
+        meaningful only where ``status`` is :data:`~coopmanip.model.chain_step.PERIOD_OK`)."""
+        w = self._work
+        w.q[:], w.dq[:] = q, dq
+        if J_tip is not None:
+            w.J[...] = J_tip
+        status = plant_period(self._model, w, np.ascontiguousarray(x_o, dtype=float),
+                              np.ascontiguousarray(dx_o, dtype=float), tau, float(h), J_tip is not None)
+        return status, w.rk[0].copy(), w.rk[1].copy(), w.q.copy(), w.dq.copy(), w.J.copy()
 
     # -- RK4 stages of the plant (coopmanip.plant.Plant.step): x_k, v_k and the a_k in one array --
 
