@@ -1,7 +1,9 @@
 """The compiled spatial path against the numpy oracle (the numpy modules stay the readable reference).
 
 The plant of a spatial system of URDF arms runs through :mod:`coopmanip.model.spatial_chain`
-(Pinocchio per arm, the cooperative algebra compiled in :mod:`coopmanip.model.chain_kernels`).
+(the cooperative algebra compiled in :mod:`coopmanip.model.chain_kernels`; a control period in one
+compiled call, :mod:`coopmanip.model.chain_step`, the arms on the compiled rigid-body kernels, tied
+to the same stages with Pinocchio per arm at the end of this module).
 Here every piece is checked against the numpy functions it replaces, which the rest of the
 spatial tests check against theory: the inverse kinematics against the generic
 ``newton_inverse_kinematics`` with Pinocchio's ``log3``, the constrained dynamics against
@@ -336,3 +338,91 @@ def test_plant_controller_and_state_pickle_and_rebuild_their_workspaces(two):
     meas = Measurement(0.1, state.q, state.dq, np.ones((2, 6)))
     np.testing.assert_array_equal(ctl2.step(meas, ctl2.initial_integral()).tau,
                                   ctl.step(meas, ctl.initial_integral()).tau)
+
+
+# -- the control period in one compiled call (coopmanip.model.chain_step), the arms on the rigid-body kernels --
+
+
+def test_compiled_arm_evaluation_is_pinocchio(system):
+    """SpatialChain.evaluate (the compiled rigid-body kernels, one call for every arm) against Pinocchio's
+    computeAllTerms per arm (evaluate_reference) and its tip Jacobians: M, C q̇ + g, J̇ q̇ and J_tip to 1e-12
+    of the scale (rigid_body's own tests: 1e-12 against Pinocchio)."""
+    chain = SpatialChain(system)
+    for seed in range(3):
+        x, dx, q, dq = random_state(system, seed)
+        J_ref = np.array([arm.tip_jacobian(q[6 * i: 6 * i + 6]) for i, arm in enumerate(system.arms)])
+        got, want = chain.evaluate(x, dx, q, dq), chain.evaluate_reference(x, dx, q, dq, J_ref)
+        for name in ("J_tip", "M", "bias", "tip_acc"):
+            a, b = getattr(got, name), getattr(want, name)
+            np.testing.assert_allclose(a, b, atol=1e-12 * (1 + np.abs(b).max()), err_msg=name)
+
+
+@pytest.mark.parametrize("substeps", [1, 5])
+def test_compiled_period_is_the_pinocchio_stage_path(two, substeps):
+    """Plant.step (every substep of the period in one compiled call) against the stage-by-stage path with
+    Pinocchio per arm that it replaces (Plant._step_spatial_reference: the same stages, seeds and equations),
+    under a torque and a disturbance: each period from the same state to 1e-12 (one period's round-off,
+    measured ≲ 4e-16), and the two trajectories over 100 periods (the box travels ≈ 0.3 m) to 1e-11
+    (measured ≲ 5e-15)."""
+    dist = WindowedSineDisturbance(amplitude=tuple(np.linspace(1, 3, 12)), frequency=tuple(np.arange(12) + 5.0),
+                                   center=0.05, width=0.01)
+    plant = Plant(two, disturbance=dist, substeps=substeps)
+    tau = np.linspace(-3, 3, 12) + 20.0 * np.sin(np.arange(12))
+    fast = slow = plant.initial_state(X0, [0.02, -0.01, 0.01, 0.1, 0.0, -0.1])
+    for k in range(100):
+        got, want = plant.step(fast, tau, 1e-3), plant._step_spatial_reference(fast, tau, 1e-3)
+        assert got.t == want.t
+        for name in ("x_o", "dx_o", "q", "dq"):
+            np.testing.assert_allclose(getattr(got, name), getattr(want, name), atol=1e-12, err_msg=name)
+        np.testing.assert_allclose(got.evaluation.J_tip, want.evaluation.J_tip, atol=1e-12)
+        fast, slow = got, plant._step_spatial_reference(slow, tau, 1e-3)
+    assert np.abs(fast.x_o - X0).max() > 0.05
+    for name in ("x_o", "dx_o", "q", "dq"):
+        np.testing.assert_allclose(getattr(fast, name), getattr(slow, name), atol=1e-11, err_msg=name)
+
+
+def test_compiled_period_reports_what_stops_it(two):
+    """plant_period's status where a period cannot be taken (the plant then words it through the reference
+    path, test_a_stage_out_of_reach_stops_the_run_naming_the_time_and_the_arm): the pitch past its margin, a
+    state that is not finite, a pose out of every arm's reach; the period at rest is PERIOD_OK."""
+    from coopmanip.model.chain_step import PERIOD_NOT_FINITE, PERIOD_OK, PERIOD_PITCH, PERIOD_UNREACHED
+
+    chain = SpatialChain(two)
+    state = Plant(two).initial_state(X0)
+    rows = np.zeros((3, 12))
+    v0 = np.zeros(6)
+
+    def period(x, tau):
+        return chain.period(x, v0, state.q, state.dq, None, tau, 1e-3)[0]
+
+    assert period(X0, rows) == PERIOD_OK
+    assert period(X0 + [0, 0, 0, 0, 1.5, 0], rows) == PERIOD_PITCH
+    assert period(X0, np.full((3, 12), np.nan)) == PERIOD_NOT_FINITE
+    far = np.array(X0, dtype=float)
+    far[2] += 3.0  # 3 m above the grasps: beyond a UR5e's reach (≈ 0.85 m)
+    # the state's joints are far from the pose, so the first stage's accelerations are finite; stage 2's IK fails
+    assert period(far, rows) == PERIOD_UNREACHED
+
+
+def test_spatial_scenario_closed_loop_is_the_pinocchio_stage_path():
+    """ur5e-full-game (the UR5e pair, 5 substeps per 1 ms period), 0.3 s, with the plant's compiled period
+    against the same run with its stage-by-stage Pinocchio path: the indexes to 1e-10 relative and the
+    trajectory to 1e-9 of its scale (round-off, amplified by the loop's Coulomb band; measured ≲ 1e-13)."""
+    import dataclasses
+
+    from coopmanip.experiments.build import build_experiment
+    from coopmanip.experiments.run import run_experiment
+    from coopmanip.experiments.scenario import load_scenario
+
+    experiment = build_experiment(load_scenario("ur5e-full-game", ["simulation.duration=0.3"]))
+    assert experiment.plant_step.substeps == 5
+    reference = dataclasses.replace(experiment.plant)
+    object.__setattr__(reference, "_step_spatial", reference._step_spatial_reference)
+    fast = run_experiment(experiment)
+    slow = run_experiment(dataclasses.replace(experiment, plant=reference))
+    for name in ("L2_x", "E_tau", "E_h_oS"):
+        a, b = getattr(fast.indexes, name), getattr(slow.indexes, name)
+        assert abs(a - b) <= 1e-10 * abs(b), name
+    for name in ("x_o", "dx_o", "q", "dq", "tau", "h"):
+        want = slow.arrays[name]
+        np.testing.assert_allclose(fast.arrays[name], want, atol=1e-9 * (1 + np.abs(want).max()), err_msg=name)

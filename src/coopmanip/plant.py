@@ -33,11 +33,14 @@ The constraint adds no stiffness of its own: the loop closure is exact (inverse
 kinematics), not stabilised by a spring. ``substeps = N`` overrides the rule.
 
 For a spatial object held by six-joint URDF arms the plant evaluates the chain through
-:class:`~coopmanip.model.spatial_chain.SpatialChain` (Pinocchio per arm, the cooperative
-algebra compiled): the same equations, state and integrator, θ̈ and h from the same
-constrained system by block elimination, each RK4 stage's joints by Newton's method from
-a prediction of them; :func:`constrained_dynamics` and :func:`~coopmanip.model.system.joint_state`
-are its oracle (``tests/test_spatial_compiled.py``).
+:class:`~coopmanip.model.spatial_chain.SpatialChain`: the same equations, state and integrator,
+θ̈ and h from the same constrained system by block elimination, each RK4 stage's joints by
+Newton's method from a prediction of them, every substep of a control period in one compiled
+call (:func:`~coopmanip.model.chain_step.plant_period`, the arms on the compiled rigid-body
+kernels of :mod:`coopmanip.kernels.rigid_body`). The same stages with Pinocchio per arm
+(:meth:`Plant._step_spatial_reference`) are its oracle and word its refusals;
+:func:`constrained_dynamics` and :func:`~coopmanip.model.system.joint_state` are the oracle of
+both (``tests/test_spatial_compiled.py``).
 """
 
 from __future__ import annotations
@@ -87,6 +90,11 @@ class WindowedSineDisturbance:
             raise ValueError(f"disturbance.width: must be > 0, got {self.width}")
 
     def __call__(self, t: float) -> np.ndarray:
+        return self.at(np.array([t], dtype=float))[0]
+
+    def at(self, times) -> np.ndarray:
+        """``τ_d`` at each of ``times`` (k,): (k, n), one row per time."""
+        t = np.asarray(times, dtype=float)[:, None]
         env = np.exp(-((t - self.center) ** 2) / self.width)
         return np.asarray(self.amplitude) * env * np.sin(np.asarray(self.frequency) * t + np.asarray(self.phase))
 
@@ -458,16 +466,16 @@ class Plant:
     def _stage_torques(self, t: float, tau, h: float, substeps: int) -> np.ndarray:
         """The applied torque (``tau`` + the disturbance) at the stage times ``t + j h / 2``, j = 0 … 2N, the
         times formed as :meth:`_step_spatial_reference` forms them."""
-        rows = np.empty((2 * substeps + 1, len(tau)))
         if self.disturbance is None:
-            rows[...] = tau
-            return rows
+            return np.repeat(np.asarray(tau, dtype=float)[None], 2 * substeps + 1, axis=0)
+        times = np.empty(2 * substeps + 1)
         for k in range(substeps):
-            rows[2 * k] = tau + self.tau_d(t)
-            rows[2 * k + 1] = tau + self.tau_d(t + h / 2)
+            times[2 * k], times[2 * k + 1] = t, t + h / 2
             t = t + h
-        rows[2 * substeps] = tau + self.tau_d(t)
-        return rows
+        times[2 * substeps] = t
+        if isinstance(self.disturbance, WindowedSineDisturbance):
+            return tau + self.disturbance.at(times)
+        return tau + np.array([self.tau_d(s) for s in times])
 
     def _step_spatial(self, state: PlantState, tau, dt: float) -> PlantState:
         """:meth:`step` through :class:`~coopmanip.model.spatial_chain.SpatialChain`: every substep of the period

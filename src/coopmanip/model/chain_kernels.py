@@ -1,4 +1,4 @@
-"""Compiled (numba) algebra of the spatial closed chain, around Pinocchio's arm terms.
+"""Compiled (numba) algebra of the spatial closed chain, around the arms' terms.
 
 The same equations as the numpy modules, which stay the readable oracle and are tied to
 these kernels by tests (``tests/test_spatial_compiled.py``), as the planar kernels are:
@@ -21,7 +21,8 @@ these kernels by tests (``tests/test_spatial_compiled.py``), as the planar kerne
 
 Small dense factorisations are written out (partial-pivoting LU, Cholesky): at 6 × 6 a
 call into LAPACK costs more than the arithmetic. Nothing here is rigid-body dynamics of
-the arms: ``M_i``, ``C_i q̇_i + g_i``, ``J_tip,i`` and ``J̇_tip,i q̇_i`` come from Pinocchio.
+the arms: ``M_i``, ``C_i q̇_i + g_i``, ``J_tip,i`` and ``J̇_tip,i q̇_i`` come from the compiled
+rigid-body kernels (:mod:`coopmanip.model.chain_step`) or from Pinocchio.
 """
 
 from __future__ import annotations

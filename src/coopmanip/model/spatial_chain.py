@@ -1,4 +1,4 @@
-"""The spatial closed chain evaluated fast: Pinocchio per arm, the cooperative algebra compiled.
+"""The spatial closed chain evaluated fast: the arms and the cooperative algebra compiled, Pinocchio the oracle.
 
 :class:`SpatialChain` is a workspace for one spatial system whose arms are all
 :class:`~coopmanip.model.urdf.UrdfArm` (six joints) and whose object is a
@@ -9,8 +9,13 @@ give, with the same equations and results to round-off (tested against them):
 * :meth:`SpatialChain.joints`: ``q`` by each arm's Newton inverse kinematics (one
   Pinocchio call per iterate, :meth:`~coopmanip.model.urdf.UrdfArm.solve_tip`) and
   ``q̇ = J_tip⁻¹ J_o ẋ_o`` (eq. 1) from the Jacobians the inverse kinematics ended with;
-* :meth:`SpatialChain.evaluate`: the arm terms at ``(q, q̇)``, one ``computeAllTerms`` per arm
-  (:meth:`~coopmanip.model.urdf.UrdfArm.write_dynamics`), kept in a :class:`ChainEvaluation`;
+* :meth:`SpatialChain.evaluate`: the arm terms at ``(q, q̇)`` by the compiled rigid-body kernels
+  (:func:`~coopmanip.model.chain_step.arm_evaluation`), kept in a :class:`ChainEvaluation`;
+  :meth:`SpatialChain.evaluate_reference` the same by one ``computeAllTerms`` per arm
+  (:meth:`~coopmanip.model.urdf.UrdfArm.write_dynamics`);
+* :meth:`SpatialChain.period`: every RK4 substep of one control period in one compiled call
+  (:func:`~coopmanip.model.chain_step.plant_period`); :meth:`SpatialChain.stage` and
+  :meth:`SpatialChain.stage_joints` the same stages one by one with Pinocchio per arm (the oracle);
 * :meth:`SpatialChain.accelerations`: the constrained dynamics at an evaluation under a torque
   (:func:`coopmanip.model.chain_kernels.constrained_accelerations`), so that several torques
   at one state (the sensors' wrench under the held torque, then the new torque) share the
