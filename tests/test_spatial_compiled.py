@@ -362,8 +362,8 @@ def test_compiled_period_is_the_pinocchio_stage_path(two, substeps):
     """Plant.step (every substep of the period in one compiled call) against the stage-by-stage path with
     Pinocchio per arm that it replaces (Plant._step_spatial_reference: the same stages, seeds and equations),
     under a torque and a disturbance: each period from the same state to 1e-12 (one period's round-off,
-    measured ≲ 4e-16), and the two trajectories over 100 periods (the box travels ≈ 0.3 m) to 1e-11
-    (measured ≲ 5e-15)."""
+    measured ≲ 7e-15), and the two trajectories over 100 periods (the box travels ≈ 0.33 m) to 1e-11
+    (measured ≲ 6e-15)."""
     dist = WindowedSineDisturbance(amplitude=tuple(np.linspace(1, 3, 12)), frequency=tuple(np.arange(12) + 5.0),
                                    center=0.05, width=0.01)
     plant = Plant(two, disturbance=dist, substeps=substeps)
@@ -406,8 +406,9 @@ def test_compiled_period_reports_what_stops_it(two):
 
 def test_spatial_scenario_closed_loop_is_the_pinocchio_stage_path():
     """ur5e-full-game (the UR5e pair, 5 substeps per 1 ms period), 0.3 s, with the plant's compiled period
-    against the same run with its stage-by-stage Pinocchio path: the indexes to 1e-10 relative and the
-    trajectory to 1e-9 of its scale (round-off, amplified by the loop's Coulomb band; measured ≲ 1e-13)."""
+    against the same run with its stage-by-stage Pinocchio path: the indexes to 1e-10 relative (measured
+    ≲ 9e-14) and the trajectory to 1e-9 of its scale (measured ≲ 5e-13: round-off, which the loop's narrow
+    Coulomb band amplifies, test_closed_loop_is_the_numpy_closed_loop)."""
     import dataclasses
 
     from coopmanip.experiments.build import build_experiment
