@@ -375,7 +375,7 @@ def test_compiled_paths_refuse_spatial_systems(two):
     ctl = CooperativeController(two, box_task(), ComputedTorqueLaw(np.full(6, 100.0), np.full(6, 20.0)), None,
                                 dt=1e-3)
     with pytest.raises(ValueError, match=r"engine='compiled'.*use engine='reference'"):
-        simulate(Plant(two), ctl, 0.01)
+        simulate(Plant(two), ctl, 0.01, engine="compiled")
     with pytest.raises(ValueError, match=r"CompiledController: .* planar analytic arms"):
         CompiledController(ctl)
 
