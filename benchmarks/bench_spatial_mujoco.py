@@ -58,7 +58,7 @@ from coopmanip.forces import position_torques
 from coopmanip.model.objects import rotation_rpy
 from coopmanip.model.system import chain_terms
 from coopmanip.model.ur5e import ur5e_box_system
-from coopmanip.plant import Plant, constrained_dynamics
+from coopmanip.plant import Plant, constrained_dynamics, task_poses
 from coopmanip.presets import box_task
 from coopmanip.simulation import simulate
 
@@ -230,7 +230,9 @@ def closed_loop(duration: float) -> dict:
     task = box_task()
     law = ComputedTorqueLaw(np.full(6, 100.0), np.full(6, 20.0))
     ctl = CooperativeController(nominal, task, law, SqueezeLaw(0.9, 0.0), DT)
-    plant = Plant(truth)
+    # the plant's RK4 substeps decided once along the task, as simulate() decides them (a plant stepped
+    # directly with "auto" would decide at every state it steps from)
+    plant, plant_step = Plant(truth).resolved(DT, task_poses(task, duration))
     simulate(plant, ctl, 0.01, engine="reference")  # warm-up (compilation, caches)
     t0, c0 = time.perf_counter(), time.process_time()
     traj = simulate(plant, ctl, duration, engine="reference")
@@ -272,7 +274,8 @@ def closed_loop(duration: float) -> dict:
         replay[1] += 1
 
     physics = _per_call(step, steps)
-    return dict(wall=wall, cpu=cpu, steps=steps, error=float(np.abs(traj.x_o - traj.x_o_des).max()),
+    return dict(wall=wall, cpu=cpu, steps=steps, substeps=plant_step.substeps,
+                error=float(np.abs(traj.x_o - traj.x_o_des).max()),
                 parts={name: _stats(us * 1e6) for name, us in parts.items()},
                 plant=_stats((parts["plant RK4 step"] + parts["plant outputs (sensor wrench, h)"]) * 1e6),
                 physics=_stats(physics))
@@ -282,7 +285,7 @@ def ours(args) -> dict:
     """coopmanip's numbers: the plant at rest under the holding torque, and the closed loop."""
     system = ur5e_box_system(2)
     x0 = np.asarray(box_task().reference(0.0)[0], float)
-    plant = Plant(system)
+    plant, _ = Plant(system).resolved(DT, task_poses(box_task(), args.duration))
     state = plant.initial_state(x0)
     tau = position_torques(system, chain_terms(system, x0, np.zeros(6), state.q, state.dq), np.zeros(6))
     rest = time_plant(plant, x0, tau, args.plant_steps)
@@ -292,8 +295,9 @@ def ours(args) -> dict:
 def report_ours(label: str, res: dict, mj: dict) -> None:
     loop = res["loop"]
     print(f"\n{label}")
-    print(f"  plant RK4 step at rest, holding torque: {res['rest'][0]:.1f} / {res['rest'][1]:.1f} µs")
-    print(f"  closed loop, simulate(), {loop['steps']} steps: {loop['wall']:.2f} s wall ({loop['cpu']:.2f} s CPU), "
+    print(f"  plant RK4 step (the rule's substeps) at rest, holding torque: {res['rest'][0]:.1f} / {res['rest'][1]:.1f} µs")
+    print(f"  closed loop, simulate(), {loop['steps']} steps of {loop['substeps']} RK4 substeps: {loop['wall']:.2f} s "
+          f"wall ({loop['cpu']:.2f} s CPU), "
           f"{loop['wall'] / loop['steps'] * 1e6:.0f} µs per control step; max |x_o − x_o^d| = {loop['error']:.3g}")
     print("  the same loop, each part timed (median / mean µs per control step):")
     for name, (med, mean) in loop["parts"].items():

@@ -221,7 +221,7 @@ RK4_STABILITY_LIMIT = 2.785293563
 #: less than 1e-5 relative when the step is halved (``tests/test_convergence.py``).
 STEP_SAFETY = 2.0
 #: The most RK4 substeps per control period: beyond it a run would take hours (the spatial plant's
-#: substep costs ≈ 0.15 ms: 256 substeps over a 5 s run at 1 ms are ≈ 3 min).
+#: substep costs ≈ 0.07–0.09 ms in motion: 256 substeps over a 5 s run at 1 ms are ≈ 1.5–2 min).
 MAX_SUBSTEPS = 256
 #: Poses along the task at which :func:`choose_plant_step` evaluates the stiffness (evenly in time).
 STIFFNESS_POSES = 11
