@@ -427,3 +427,25 @@ def test_spatial_scenario_closed_loop_is_the_pinocchio_stage_path():
     for name in ("x_o", "dx_o", "q", "dq", "tau", "h"):
         want = slow.arrays[name]
         np.testing.assert_allclose(fast.arrays[name], want, atol=1e-9 * (1 + np.abs(want).max()), err_msg=name)
+
+
+def test_compiled_tip_solver_is_the_pinocchio_tip_solver(system):
+    """solve_tips (the tips by the compiled kernels; SpatialChain.joints, the controller's inverse kinematics)
+    against TipSolver (Pinocchio per iterate), from near and far seeds: the same joints and tip Jacobians
+    to round-off (the same iteration; measured ≲ 5e-16), and the far pose refused by its status."""
+    from coopmanip.model.chain_step import PERIOD_OK, PERIOD_UNREACHED, solve_tips
+
+    chain, solver = SpatialChain(system), TipSolver(system.arms)
+    w = chain._work
+    for seed in range(2):
+        x, dx, q, dq = random_state(system, seed)
+        targets = system.obj.grasp_targets(x)
+        R_t, p_t = np.ascontiguousarray(targets[:, :3, :3]), np.ascontiguousarray(targets[:, :3, 3])
+        for offset in (1e-6, 1e-2, 0.3):
+            want, J_want = solver(R_t, p_t, q + offset)
+            assert solve_tips(chain._model, w, R_t, p_t, q + offset) == PERIOD_OK
+            np.testing.assert_allclose(w.q_ik.ravel(), want, atol=1e-13)
+            np.testing.assert_allclose(w.J_ik, J_want, atol=1e-13)
+    p_t = p_t.copy()
+    p_t[-1] += [3.0, 0.0, 0.0]  # out of the last arm's reach
+    assert solve_tips(chain._model, w, R_t, p_t, q) == PERIOD_UNREACHED

@@ -36,7 +36,7 @@ from coopmanip.model.chain_kernels import (
 )
 from coopmanip.model.interface import IK_MAX_ITERATIONS, IK_MAX_STEP, IK_ROUND_OFF, IK_TOLERANCE
 
-__all__ = ["PlantModel", "PlantWork", "plant_model", "plant_work", "plant_period", "arm_evaluation",
+__all__ = ["PlantModel", "PlantWork", "plant_model", "plant_work", "plant_period", "arm_evaluation", "solve_tips",
            "PERIOD_OK", "PERIOD_NOT_FINITE", "PERIOD_UNREACHED", "PERIOD_SINGULAR", "PERIOD_PITCH"]
 
 #: :func:`plant_period`'s status: the period done; a stage's state not finite; an arm's inverse kinematics
@@ -170,6 +170,22 @@ def _solve_tips(model, work) -> int:
         if status < 0:
             return PERIOD_SINGULAR
     return PERIOD_UNREACHED
+
+
+@njit(**_OPTS)
+def solve_tips(model, work, R_t, p_t, q_seed) -> int:
+    """Every arm's tip to ``(R_t[i], p_t[i])`` by the lockstep Newton inverse kinematics from ``q_seed`` (6m),
+    as :class:`~coopmanip.model.urdf.TipSolver` (the tips by the compiled kernels): the joints into
+    ``work.q_ik``, the Jacobians into ``work.J_ik``. Returns :data:`PERIOD_OK`, :data:`PERIOD_UNREACHED` or
+    :data:`PERIOD_SINGULAR` (the caller words a refusal)."""
+    for i in range(work.cand.shape[0]):
+        for a in range(3):
+            work.p_t[i, a] = p_t[i, a]
+            for b in range(3):
+                work.R_t[i, a, b] = R_t[i, a, b]
+        for a in range(6):
+            work.cand[i, a] = q_seed[6 * i + a]
+    return _solve_tips(model, work)
 
 
 @njit(**_OPTS)

@@ -6,8 +6,9 @@
 :func:`coopmanip.model.system.joint_state` and :func:`coopmanip.plant.constrained_dynamics`
 give, with the same equations and results to round-off (tested against them):
 
-* :meth:`SpatialChain.joints`: ``q`` by each arm's Newton inverse kinematics (one
-  Pinocchio call per iterate, :meth:`~coopmanip.model.urdf.UrdfArm.solve_tip`) and
+* :meth:`SpatialChain.joints`: ``q`` by each arm's Newton inverse kinematics (in lockstep, the
+  tips by the compiled kernels, :func:`~coopmanip.model.chain_step.solve_tips`; a refusal worded by
+  the same iteration with Pinocchio, :class:`~coopmanip.model.urdf.TipSolver`) and
   ``q̇ = J_tip⁻¹ J_o ẋ_o`` (eq. 1) from the Jacobians the inverse kinematics ended with;
 * :meth:`SpatialChain.evaluate`: the arm terms at ``(q, q̇)`` by the compiled rigid-body kernels
   (:func:`~coopmanip.model.chain_step.arm_evaluation`), kept in a :class:`ChainEvaluation`;
@@ -41,7 +42,7 @@ from coopmanip.model.chain_kernels import (
     reduced_chain,
     rk4_stage,
 )
-from coopmanip.model.chain_step import arm_evaluation, plant_model, plant_period, plant_work
+from coopmanip.model.chain_step import PERIOD_OK, arm_evaluation, plant_model, plant_period, plant_work, solve_tips
 from coopmanip.model.interface import KinematicsError
 from coopmanip.model.objects import PITCH_MARGIN, SpatialObject, check_pitch_margin
 from coopmanip.model.system import ReducedDynamics
@@ -149,10 +150,15 @@ class SpatialChain:
             check_pitch_margin(x_o)
         R_t, p_t = self._R_t, self._p_t
         grasp_targets(x_o, self._r, self._Rg, R_t, p_t)
-        try:
-            q, J_tip = self._solve(R_t, p_t, q_seed)
-        except ArmKinematicsError as err:
-            raise KinematicsError(f"arm {err.arm + 1}: {err}") from None
+        w = self._work
+        if solve_tips(self._model, w, R_t, p_t, np.ascontiguousarray(q_seed, dtype=float).reshape(6 * self.m)) == \
+                PERIOD_OK:
+            q, J_tip = w.q_ik.reshape(6 * self.m).copy(), w.J_ik.copy()
+        else:  # the same iteration with Pinocchio per arm words the refusal
+            try:
+                q, J_tip = self._solve(R_t, p_t, q_seed)
+            except ArmKinematicsError as err:
+                raise KinematicsError(f"arm {err.arm + 1}: {err}") from None
         dq = np.empty(6 * self.m)
         if not joint_velocities(x_o, dx_o, self._r, J_tip, dq):
             raise np.linalg.LinAlgError("Singular matrix")
