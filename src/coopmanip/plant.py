@@ -33,11 +33,14 @@ The constraint adds no stiffness of its own: the loop closure is exact (inverse
 kinematics), not stabilised by a spring. ``substeps = N`` overrides the rule.
 
 For a spatial object held by six-joint URDF arms the plant evaluates the chain through
-:class:`~coopmanip.model.spatial_chain.SpatialChain` (Pinocchio per arm, the cooperative
-algebra compiled): the same equations, state and integrator, θ̈ and h from the same
-constrained system by block elimination, each RK4 stage's joints by Newton's method from
-a prediction of them; :func:`constrained_dynamics` and :func:`~coopmanip.model.system.joint_state`
-are its oracle (``tests/test_spatial_compiled.py``).
+:class:`~coopmanip.model.spatial_chain.SpatialChain`: the same equations, state and integrator,
+θ̈ and h from the same constrained system by block elimination, each RK4 stage's joints by
+Newton's method from a prediction of them, every substep of a control period in one compiled
+call (:func:`~coopmanip.model.chain_step.plant_period`, the arms on the compiled rigid-body
+kernels of :mod:`coopmanip.kernels.rigid_body`). The same stages with Pinocchio per arm
+(:meth:`Plant._step_spatial_reference`) are its oracle and word its refusals;
+:func:`constrained_dynamics` and :func:`~coopmanip.model.system.joint_state` are the oracle of
+both (``tests/test_spatial_compiled.py``).
 """
 
 from __future__ import annotations
@@ -110,6 +113,11 @@ class WindowedSineDisturbance:
             raise ValueError(f"disturbance.width: must be > 0, got {self.width}")
 
     def __call__(self, t: float) -> np.ndarray:
+        return self.at(np.array([t], dtype=float))[0]
+
+    def at(self, times) -> np.ndarray:
+        """``τ_d`` at each of ``times`` (k,): (k, n), one row per time."""
+        t = np.asarray(times, dtype=float)[:, None]
         env = np.exp(-((t - self.center) ** 2) / self.width)
         return np.asarray(self.amplitude) * env * np.sin(np.asarray(self.frequency) * t + np.asarray(self.phase))
 
@@ -236,7 +244,7 @@ RK4_STABILITY_LIMIT = 2.785293563
 #: less than 1e-5 relative when the step is halved (``tests/test_convergence.py``).
 STEP_SAFETY = 2.0
 #: The most RK4 substeps per control period: beyond it a run would take hours (the spatial plant's
-#: substep costs ≈ 0.15 ms: 256 substeps over a 5 s run at 1 ms are ≈ 3 min).
+#: substep costs ≈ 0.07–0.09 ms in motion: 256 substeps over a 5 s run at 1 ms are ≈ 1.5–2 min).
 MAX_SUBSTEPS = 256
 #: Poses along the task at which :func:`choose_plant_step` evaluates the stiffness (evenly in time).
 STIFFNESS_POSES = 11
@@ -478,8 +486,47 @@ class Plant:
         held.tau, held.acc = tau, acc
         return acc
 
+    def _stage_torques(self, t: float, tau, h: float, substeps: int) -> np.ndarray:
+        """The applied torque (``tau`` + the disturbance) at the stage times ``t + j h / 2``, j = 0 … 2N, the
+        times formed as :meth:`_step_spatial_reference` forms them."""
+        if self.disturbance is None:
+            return np.repeat(np.asarray(tau, dtype=float)[None], 2 * substeps + 1, axis=0)
+        times = np.empty(2 * substeps + 1)
+        for k in range(substeps):
+            times[2 * k], times[2 * k + 1] = t, t + h / 2
+            t = t + h
+        times[2 * substeps] = t
+        if isinstance(self.disturbance, WindowedSineDisturbance):
+            return tau + self.disturbance.at(times)
+        return tau + np.array([self.tau_d(s) for s in times])
+
     def _step_spatial(self, state: PlantState, tau, dt: float) -> PlantState:
-        """:meth:`step` through :class:`~coopmanip.model.spatial_chain.SpatialChain`: the same RK4 stages.
+        """:meth:`step` through :class:`~coopmanip.model.spatial_chain.SpatialChain`: every substep of the period
+        in one compiled call (:func:`~coopmanip.model.chain_step.plant_period`), the arms on the compiled
+        rigid-body kernels; the same stages, seeds and equations as :meth:`_step_spatial_reference`, which
+        takes the period over where the compiled call stops (a refusal: it words it)."""
+        chain, substeps = self._chain, self._substeps(state, dt)
+        h = dt / substeps
+        held = state.evaluation
+        J = held.J_tip if held is not None and held.chain is chain else None
+        status, x, v, q, dq, J = chain.period(state.x_o, state.dx_o, state.q, state.dq, J,
+                                              self._stage_torques(state.t, tau, h, substeps), h)
+        from coopmanip.model.chain_step import PERIOD_OK
+
+        if status != PERIOD_OK:
+            return self._step_spatial_reference(state, tau, dt)
+        t = state.t
+        for _ in range(substeps):
+            t = t + h
+        if np.abs(dq).max() > self.max_speed or np.abs(v).max() > self.max_speed:
+            raise SimulationError(
+                f"t = {t:.4f} s: joint speed {np.abs(dq).max():.3g} exceeds {self.max_speed:g}; the run diverged",
+                status=STATUS_SPEED, time=t)
+        return PlantState(t, x, v, q, dq, _Held(chain, J))
+
+    def _step_spatial_reference(self, state: PlantState, tau, dt: float) -> PlantState:
+        """:meth:`step` through :class:`~coopmanip.model.spatial_chain.SpatialChain` stage by stage, Pinocchio per
+        arm: the oracle of :meth:`_step_spatial`, and the path that words its refusals.
 
         The stages' states and accelerations live in one array (``x, v, a1 … a4, x_k, v_k``,
         :func:`~coopmanip.model.chain_kernels.rk4_stage`, the same expressions as the generic
@@ -491,13 +538,14 @@ class Plant:
         """
         chain, substeps = self._chain, self._substeps(state, dt)
         h = dt / substeps
-        t, q, dq, J = state.t, state.q, state.dq, None
+        held = state.evaluation
+        t, q, dq = state.t, state.q, state.dq
+        J = held.J_tip if held is not None and held.chain is chain else None
+        if J is None:
+            J = np.array([arm.tip_jacobian(q[6 * i: 6 * i + 6]) for i, arm in enumerate(chain.arms)])
         rk = chain.rk4_start(state.x_o, state.dx_o)
         for k in range(substeps):
-            if k:
-                a1 = chain.accelerations(chain.evaluate(rk[0], rk[1], q, dq, J), tau + self.tau_d(t))
-            else:
-                a1 = self._accelerations(state, tau + self.tau_d(t))
+            a1 = chain.accelerations(chain.evaluate_reference(rk[0], rk[1], q, dq, J), tau + self.tau_d(t))
             rk[2] = a1.ddx_o
             x, B, c = rk[0].copy(), a1.B, a1.c
             tau_mid = tau + self.tau_d(t + h / 2)

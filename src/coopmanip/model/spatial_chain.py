@@ -1,4 +1,4 @@
-"""The spatial closed chain evaluated fast: Pinocchio per arm, the cooperative algebra compiled.
+"""The spatial closed chain evaluated fast: the arms and the cooperative algebra compiled, Pinocchio the oracle.
 
 :class:`SpatialChain` is a workspace for one spatial system whose arms are all
 :class:`~coopmanip.model.urdf.UrdfArm` (six joints) and whose object is a
@@ -6,11 +6,17 @@
 :func:`coopmanip.model.system.joint_state` and :func:`coopmanip.plant.constrained_dynamics`
 give, with the same equations and results to round-off (tested against them):
 
-* :meth:`SpatialChain.joints`: ``q`` by each arm's Newton inverse kinematics (one
-  Pinocchio call per iterate, :meth:`~coopmanip.model.urdf.UrdfArm.solve_tip`) and
+* :meth:`SpatialChain.joints`: ``q`` by each arm's Newton inverse kinematics (in lockstep, the
+  tips by the compiled kernels, :func:`~coopmanip.model.chain_step.solve_tips`; a refusal worded by
+  the same iteration with Pinocchio, :class:`~coopmanip.model.urdf.TipSolver`) and
   ``q̇ = J_tip⁻¹ J_o ẋ_o`` (eq. 1) from the Jacobians the inverse kinematics ended with;
-* :meth:`SpatialChain.evaluate`: the arm terms at ``(q, q̇)``, one ``computeAllTerms`` per arm
-  (:meth:`~coopmanip.model.urdf.UrdfArm.write_dynamics`), kept in a :class:`ChainEvaluation`;
+* :meth:`SpatialChain.evaluate`: the arm terms at ``(q, q̇)`` by the compiled rigid-body kernels
+  (:func:`~coopmanip.model.chain_step.arm_evaluation`), kept in a :class:`ChainEvaluation`;
+  :meth:`SpatialChain.evaluate_reference` the same by one ``computeAllTerms`` per arm
+  (:meth:`~coopmanip.model.urdf.UrdfArm.write_dynamics`);
+* :meth:`SpatialChain.period`: every RK4 substep of one control period in one compiled call
+  (:func:`~coopmanip.model.chain_step.plant_period`); :meth:`SpatialChain.stage` and
+  :meth:`SpatialChain.stage_joints` the same stages one by one with Pinocchio per arm (the oracle);
 * :meth:`SpatialChain.accelerations`: the constrained dynamics at an evaluation under a torque
   (:func:`coopmanip.model.chain_kernels.constrained_accelerations`), so that several torques
   at one state (the sensors' wrench under the held torque, then the new torque) share the
@@ -36,6 +42,7 @@ from coopmanip.model.chain_kernels import (
     reduced_chain,
     rk4_stage,
 )
+from coopmanip.model.chain_step import PERIOD_OK, arm_evaluation, plant_model, plant_period, plant_work, solve_tips
 from coopmanip.model.interface import KinematicsError
 from coopmanip.model.objects import PITCH_MARGIN, SpatialObject, check_pitch_margin
 from coopmanip.model.system import ReducedDynamics
@@ -131,6 +138,8 @@ class SpatialChain:
         self._dynamics = tuple(a.dynamics_function(self.gravity) for a in self.arms)
         self._terms = tuple(a.terms_function(self.gravity) for a in self.arms)
         self.n_q = system.n_q
+        self._model = plant_model(system)  # the arms packed for the compiled rigid-body kernels
+        self._work = plant_work(m)
 
     def joints(self, x_o, dx_o, q_seed):
         """``(q, q̇, J_tip)`` holding the object at ``(x_o, ẋ_o)``: Newton from ``q_seed`` (continuity).
@@ -141,17 +150,33 @@ class SpatialChain:
             check_pitch_margin(x_o)
         R_t, p_t = self._R_t, self._p_t
         grasp_targets(x_o, self._r, self._Rg, R_t, p_t)
-        try:
-            q, J_tip = self._solve(R_t, p_t, q_seed)
-        except ArmKinematicsError as err:
-            raise KinematicsError(f"arm {err.arm + 1}: {err}") from None
+        w = self._work
+        if solve_tips(self._model, w, R_t, p_t, np.ascontiguousarray(q_seed, dtype=float).reshape(6 * self.m)) == \
+                PERIOD_OK:
+            q, J_tip = w.q_ik.reshape(6 * self.m).copy(), w.J_ik.copy()
+        else:  # the same iteration with Pinocchio per arm words the refusal
+            try:
+                q, J_tip = self._solve(R_t, p_t, q_seed)
+            except ArmKinematicsError as err:
+                raise KinematicsError(f"arm {err.arm + 1}: {err}") from None
         dq = np.empty(6 * self.m)
         if not joint_velocities(x_o, dx_o, self._r, J_tip, dq):
             raise np.linalg.LinAlgError("Singular matrix")
         return q, dq, J_tip
 
-    def evaluate(self, x_o, dx_o, q, dq, J_tip) -> ChainEvaluation:
-        """Each arm's ``M``, ``C q̇ + g`` and ``J̇ q̇`` at ``(q, q̇)`` (Pinocchio), with the given tip Jacobians."""
+    def evaluate(self, x_o, dx_o, q, dq, J_tip=None) -> ChainEvaluation:
+        """Each arm's ``M``, ``C q̇ + g`` and ``J̇ q̇`` at ``(q, q̇)`` (the compiled rigid-body kernels,
+        :func:`~coopmanip.model.chain_step.arm_evaluation`), with the given tip Jacobians (the inverse
+        kinematics') or, with ``J_tip=None``, those at ``q``."""
+        m = self.m
+        q, dq = np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(dq, dtype=float)
+        M, bias, g, J, tip_acc = np.empty((m, 6, 6)), np.empty((m, 6)), np.empty((m, 6)), np.empty((m, 6, 6)), \
+            np.empty((m, 6))
+        arm_evaluation(self._model, self._work.arms, q, dq, M, bias, g, J, tip_acc)
+        return ChainEvaluation(x_o, dx_o, q, dq, J if J_tip is None else J_tip, M, bias, tip_acc)
+
+    def evaluate_reference(self, x_o, dx_o, q, dq, J_tip) -> ChainEvaluation:
+        """:meth:`evaluate` by Pinocchio (``computeAllTerms`` per arm): the oracle of the compiled terms."""
         m = self.m
         M = np.empty((m, 6, 6))
         bias = np.empty((m, 6))
@@ -162,12 +187,21 @@ class SpatialChain:
         return ChainEvaluation(x_o, dx_o, q, dq, J_tip, M, bias, tip_acc)
 
     def evaluate_state(self, x_o, dx_o, q, dq) -> ChainEvaluation:
-        """:meth:`evaluate` at joints already known (the tip Jacobians from Pinocchio)."""
-        J_tip = np.empty((self.m, 6, 6))
-        for i, arm in enumerate(self.arms):
-            J_tip[i] = arm.tip_jacobian(q[6 * i: 6 * i + 6])
-        return self.evaluate(np.asarray(x_o, float), np.asarray(dx_o, float), np.asarray(q, float),
-                             np.asarray(dq, float), J_tip)
+        """:meth:`evaluate` at joints already known, the tip Jacobians at ``q``."""
+        return self.evaluate(np.asarray(x_o, float), np.asarray(dx_o, float), q, dq)
+
+    def period(self, x_o, dx_o, q, dq, J_tip, tau, h: float):
+        """The RK4 substeps of one control period in one compiled call (:func:`~coopmanip.model.chain_step.plant_period`):
+        ``tau`` (2N + 1, 6m) the applied torque at the stage times, ``J_tip`` the tip Jacobians at ``q`` or
+        ``None``. Returns ``(status, x_o, ẋ_o, q, q̇, J_tip)`` at the period's end (fresh arrays; the state is
+        meaningful only where ``status`` is :data:`~coopmanip.model.chain_step.PERIOD_OK`)."""
+        w = self._work
+        w.q[:], w.dq[:] = q, dq
+        if J_tip is not None:
+            w.J[...] = J_tip
+        status = plant_period(self._model, w, np.ascontiguousarray(x_o, dtype=float),
+                              np.ascontiguousarray(dx_o, dtype=float), tau, float(h), J_tip is not None)
+        return status, w.rk[0].copy(), w.rk[1].copy(), w.q.copy(), w.dq.copy(), w.J.copy()
 
     # -- RK4 stages of the plant (coopmanip.plant.Plant.step): x_k, v_k and the a_k in one array --
 
