@@ -6,9 +6,9 @@ seeded random states, µs per evaluation of:
 * ``pinocchio``: the calls the spatial path makes from Python for these quantities
   (``UrdfArm.dynamics_function`` / ``terms``): ``computeAllTerms`` + ``getFrameJacobian`` +
   ``getFrameClassicalAcceleration`` (LOCAL_WORLD_ALIGNED), Pinocchio's arguments bound;
-* ``compiled, from Python``: one call of :func:`coopmanip.kernels.rigid_body.arm_terms` per state
+* ``compiled, from Python``: one call of :func:`coopmanip.model.rigid_body.arm_terms` per state
   (numba's dispatch and the unboxing of the arrays included);
-* ``compiled, in a loop``: :func:`~coopmanip.kernels.rigid_body.arm_terms_lanes` over a batch of
+* ``compiled, in a loop``: :func:`~coopmanip.model.rigid_body.arm_terms_lanes` over a batch of
   states, per state (what a compiled closed loop pays).
 
 Best of several repeats (the machines are shared: compare ratios within one run).
@@ -25,8 +25,8 @@ import time
 import numpy as np
 from common import machine
 
-from coopmanip.kernels.chain_pack import pack_arm
-from coopmanip.kernels.rigid_body import arm_terms, arm_terms_lanes, chain_work
+from coopmanip.model.chain_pack import pack_arm
+from coopmanip.model.rigid_body import arm_terms, arm_terms_lanes, chain_work
 from coopmanip.model.ur5e import ur5e_arm
 from coopmanip.model.urdf import UrdfArm
 

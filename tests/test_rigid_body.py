@@ -1,4 +1,4 @@
-"""The compiled rigid-body kernels of one serial arm (:mod:`coopmanip.kernels.rigid_body`).
+"""The compiled rigid-body kernels of one serial arm (:mod:`coopmanip.model.rigid_body`).
 
 Oracles:
 
@@ -32,8 +32,8 @@ from hypothesis import strategies as st
 
 pin = pytest.importorskip("pinocchio")
 
-from coopmanip.kernels.chain_pack import ChainPackError, pack_arm, pack_chain  # noqa: E402
-from coopmanip.kernels.rigid_body import (  # noqa: E402
+from coopmanip.model.chain_pack import ChainPackError, pack_arm, pack_chain  # noqa: E402
+from coopmanip.model.rigid_body import (  # noqa: E402
     arm_terms,
     arm_terms_lanes,
     bias_torque,

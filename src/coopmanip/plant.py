@@ -37,7 +37,7 @@ For a spatial object held by six-joint URDF arms the plant evaluates the chain t
 θ̈ and h from the same constrained system by block elimination, each RK4 stage's joints by
 Newton's method from a prediction of them, every substep of a control period in one compiled
 call (:func:`~coopmanip.model.chain_step.plant_period`, the arms on the compiled rigid-body
-kernels of :mod:`coopmanip.kernels.rigid_body`). The same stages with Pinocchio per arm
+kernels of :mod:`coopmanip.model.rigid_body`). The same stages with Pinocchio per arm
 (:meth:`Plant._step_spatial_reference`) are its oracle and word its refusals;
 :func:`constrained_dynamics` and :func:`~coopmanip.model.system.joint_state` are the oracle of
 both (``tests/test_spatial_compiled.py``).

@@ -5,8 +5,8 @@ spatial system of URDF arms without returning to Python: per stage, the object's
 (:func:`~coopmanip.model.chain_kernels.rk4_stage`), each arm's Newton inverse kinematics in
 lockstep from the same seed as :class:`~coopmanip.model.spatial_chain.SpatialChain`'s path
 (:func:`~coopmanip.model.chain_kernels.newton_advance`, the candidate's tip pose and Jacobian
-by :func:`~coopmanip.kernels.rigid_body.tip_jacobian`), ``q̇ = J_tip⁻¹ J_o ẋ_o``, each arm's
-``M``, ``C q̇ + g`` and ``J̇ q̇`` by :func:`~coopmanip.kernels.rigid_body.arm_terms`, and the
+by :func:`~coopmanip.model.rigid_body.tip_jacobian`), ``q̇ = J_tip⁻¹ J_o ẋ_o``, each arm's
+``M``, ``C q̇ + g`` and ``J̇ q̇`` by :func:`~coopmanip.model.rigid_body.arm_terms`, and the
 constrained dynamics (:func:`~coopmanip.model.chain_kernels.constrained_accelerations`).
 The equations, the order of the operations and the seeds are those of
 :meth:`coopmanip.plant.Plant._step_spatial_reference` (Pinocchio per arm), which stays the
@@ -24,8 +24,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from coopmanip.kernels.chain_pack import pack_arm
-from coopmanip.kernels.rigid_body import arm_terms, chain_work, tip_jacobian
+from coopmanip.model.chain_pack import pack_arm
+from coopmanip.model.rigid_body import arm_terms, chain_work, tip_jacobian
 from coopmanip.model.chain_kernels import (
     IK_DONE,
     IK_FIRST,
@@ -47,7 +47,7 @@ PERIOD_OK, PERIOD_NOT_FINITE, PERIOD_UNREACHED, PERIOD_SINGULAR, PERIOD_PITCH = 
 class PlantModel(NamedTuple):
     """One spatial system of m six-joint URDF arms, as :func:`plant_period` reads it. Build by keyword."""
 
-    chains: tuple  # m ChainArrays (coopmanip.kernels.chain_pack.pack_arm)
+    chains: tuple  # m ChainArrays (coopmanip.model.chain_pack.pack_arm)
     r_body: np.ndarray  # (m, 3) grasp points, object frame
     R_grasp: np.ndarray  # (m, 3, 3) grasp rotations
     mass: float  # the object's, kg
@@ -138,7 +138,7 @@ _OPTS = dict(cache=True, error_model="numpy")
 @njit(**_OPTS)
 def arm_evaluation(model, arms, q, dq, M, bias, g, J, tip_acc) -> None:
     """Every arm's ``M``, ``C q̇ + g``, ``g``, tip Jacobian and ``J̇ q̇`` at ``(q, q̇)`` (6m each), stacked arm 1
-    first (:func:`~coopmanip.kernels.rigid_body.arm_terms`)."""
+    first (:func:`~coopmanip.model.rigid_body.arm_terms`)."""
     for i in range(len(model.chains)):
         arm_terms(model.chains[i], q[6 * i: 6 * i + 6], dq[6 * i: 6 * i + 6], model.gravity, arms[i], M[i],
                   bias[i], g[i], J[i], tip_acc[i])

@@ -1,4 +1,4 @@
-"""A Pinocchio model of a serial chain into the plain arrays of :mod:`coopmanip.kernels.rigid_body`.
+"""A Pinocchio model of a serial chain into the plain arrays of :mod:`coopmanip.model.rigid_body`.
 
 The model is read as Pinocchio holds it after parsing a URDF: fixed joints already merged
 into the joint placements and the bodies' inertias, and (for a
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopmanip.kernels.rigid_body import PRISMATIC, REVOLUTE, ChainArrays
+from coopmanip.model.rigid_body import PRISMATIC, REVOLUTE, ChainArrays
 
 __all__ = ["ChainPackError", "pack_chain", "pack_arm"]
 
@@ -102,7 +102,7 @@ def pack_arm(arm) -> ChainArrays:
     The compiled terms of one UR5e arm, beside Pinocchio's (:meth:`~coopmanip.model.urdf.UrdfArm.terms`):
 
     >>> import numpy as np
-    >>> from coopmanip.kernels.rigid_body import arm_terms, chain_work
+    >>> from coopmanip.model.rigid_body import arm_terms, chain_work
     >>> from coopmanip.model.ur5e import UR5E_HOME, ur5e_arm
     >>> arm = ur5e_arm(base=(1.1, 0.0, 0.0, 0.0, 0.0, np.pi))
     >>> chain, work = pack_arm(arm), chain_work(arm.n)

@@ -39,7 +39,7 @@ Every function writes its results into arrays it is given and allocates nothing 
 without numba's reference counting; each public kernel has its steps inlined, so that the
 chain's and the work's arrays are not passed through a call per step): the scratch of one
 evaluation is a :class:`ChainWork` (:func:`chain_work`), the model a
-:class:`ChainArrays` (``coopmanip.kernels.chain_pack.pack_chain`` builds it from a
+:class:`ChainArrays` (``coopmanip.model.chain_pack.pack_chain`` builds it from a
 Pinocchio model). The ``*_lanes`` forms evaluate a batch of states ``(B, n)``, one after
 the other, in one compiled call. A work value must not be used from two threads at once.
 """
