@@ -71,6 +71,9 @@ __all__ = [
     "check_lpv_pitch",
     "error_input_matrix",
     "error_weights",
+    "inertia_along_task",
+    "lpv_pole_floor",
+    "pole_gains",
     "pose_coordinates",
     "quasi_lpv_a",
     "schedule_indices",
@@ -154,6 +157,31 @@ def error_weights(position_pole, velocity_pole, *, gamma: float = 1.2) -> tuple[
     w_p = a * b * math.sqrt(s2)
     w_v = np.sqrt(np.maximum(0.0, s2 * (a + b) ** 2 - 2 * a * b))
     return w_v, w_p
+
+
+def lpv_pole_floor(a: float, b: float) -> float:
+    """The smallest level γ at which the H∞ design with z2 = u can place the error poles a, b
+    exactly (:func:`error_weights`): s²(a + b)² ≥ 2ab, s² = 1 − γ⁻², i.e. γ² ≥ (a + b)²/(a² + b²).
+
+    >>> round(lpv_pole_floor(10.0, 40.0), 4), round(lpv_pole_floor(10.0, 50.0), 4)
+    (1.2127, 1.1767)
+    """
+    return math.sqrt((a + b) ** 2 / (a * a + b * b))
+
+
+def pole_gains(a: float, b: float) -> tuple[float, float]:
+    """``(k_p, k_d) = (a·b, a + b)``: the stiffness (s⁻²) and damping (s⁻¹) of ë + k_d ė + k_p e = 0,
+    whose poles are −a and −b."""
+    return a * b, a + b
+
+
+def inertia_along_task(system: CooperativeSystem, task: QuinticTask, times) -> np.ndarray:
+    """M̄ (k × n × n), the nominal reduced inertia of eq. (7) at the reference poses of ``task`` at ``times``."""
+    out = []
+    for t in np.atleast_1d(np.asarray(times, dtype=float)):
+        x, dx, _ = task.reference(float(t))
+        out.append(reduced_dynamics(chain_terms(system, x, dx)).M)
+    return np.array(out)
 
 
 def weight_scaling(position_weight) -> np.ndarray:

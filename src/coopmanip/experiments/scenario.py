@@ -764,7 +764,48 @@ class CompensationSpec(_Spec):
 # --- controllers ------------------------------------------------------------------------------
 
 
-class GameSpec(_Spec):
+def _error_poles(v):
+    """``[a, b]``: two real numbers > 0 (s⁻¹), the error dynamics (s + a)(s + b) of every coordinate."""
+    if not (isinstance(v, (list, tuple)) and len(v) == 2 and all(_is_number(x) for x in v)):
+        raise ValueError(f"expected two numbers [a, b] (s⁻¹), the closed-loop error dynamics (s + a)(s + b) of "
+                         f"every object coordinate, got {v!r}")
+    a, b = (float(x) for x in v)
+    if not (math.isfinite(a) and math.isfinite(b) and a > 0 and b > 0):
+        raise ValueError(f"both poles must be finite and > 0 s⁻¹ (the error decays as e^(-a t), e^(-b t)), "
+                         f"got {_plain(list(v))!r}")
+    return (a, b)
+
+
+ErrorPoles = _typed(_error_poles, "two poles > 0 (s⁻¹)")
+
+#: The weights that ``error_poles`` sizes, by controller kind: giving both is refused (one decides).
+POLE_SIZED_WEIGHTS: dict[str, tuple[str, ...]] = {
+    "game": ("Q1", "Q2", "R"),
+    "lpv": ("velocity_weight", "position_weight"),
+    "computed-torque": ("kp", "kd"),
+    "hybrid": ("kp", "kd"),
+}
+
+
+class _PoleSized(_Spec):
+    """A controller whose weights ``error_poles = [a, b]`` may size instead (SPEC §8)."""
+
+    #: (s⁻¹) the nominal closed loop's error dynamics (s + a)(s + b) on every object coordinate; the
+    #: weights are then sized from the nominal model (:mod:`coopmanip.experiments.synthesis`).
+    error_poles: ErrorPoles | None = None
+
+    @model_validator(mode="after")
+    def _poles_or_weights(self):
+        if self.error_poles is not None:
+            given = ", ".join("controller." + k for k in POLE_SIZED_WEIGHTS[self.kind] if k in self.model_fields_set)
+            if given:
+                raise ValueError(f"error_poles and {given}: both size the {self.kind} controller's weights; give "
+                                 f"error_poles or the weights, not both")
+        return self
+
+
+
+class GameSpec(_PoleSized):
     """Nonlinear H∞ via game theory (paper §5): each weight a number (× I), n numbers (the
     diagonal) or an n×n list, n the object's DOF (3 planar, 6 spatial).
 
@@ -788,7 +829,7 @@ def _number_list(v):
 VecN = _typed(_number_list, "one number per scheduled coordinate")
 
 
-class LpvSpec(_Spec):
+class LpvSpec(_PoleSized):
     """Quasi-LPV H∞ state feedback (paper §3–4, §6.1).
 
     ``schedule``: the pose-error coordinates ρ is made of, by name: any subset of
@@ -884,7 +925,7 @@ class LpvSpec(_Spec):
         return tuple(rho), tuple(rate)
 
 
-class ComputedTorqueSpec(_Spec):
+class ComputedTorqueSpec(_PoleSized):
     """Computed torque in object space, ``ẍ_c = ẍ^d − K_d ė − K_p e``; gains one number or one per axis.
 
     Default gains: K_p = 100 s⁻², K_d = 20 s⁻¹ on every axis, a critically damped
@@ -898,7 +939,7 @@ class ComputedTorqueSpec(_Spec):
     kd: NonNegGains = 20.0
 
 
-class HybridSpec(_Spec):
+class HybridSpec(_PoleSized):
     """Hybrid position/force control (refs 7–8, Tinós, Terra & Ishihara): computed torque
     in object space through eq. (6)/(11) plus the squeeze integral law (needs
     ``squeeze.enabled``). Gains as :class:`ComputedTorqueSpec`."""

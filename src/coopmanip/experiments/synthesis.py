@@ -16,7 +16,8 @@ a public format). Its text form is :func:`coopmanip.io.text.synthesis_lines`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import ClassVar, Literal, Union
 
@@ -28,6 +29,10 @@ from coopmanip.controllers.design import (
     POSE_COORDINATES,
     check_lpv_pitch,
     error_input_matrix,
+    error_weights,
+    inertia_along_task,
+    lpv_pole_floor,
+    pole_gains,
     quasi_lpv_a,
     schedule_indices,
     weight_scaling,
@@ -45,13 +50,61 @@ __all__ = [
     "GameTheoryRecord",
     "LpvRecord",
     "PdRecord",
+    "PoleSizing",
     "SynthesisRecord",
     "lpv_bounds",
     "lpv_design",
     "lpv_schedule",
     "lpv_weights",
+    "pole_sizing",
     "synthesize",
 ]
+
+
+#: Reference instants along the task at which M̄'s range is reported (fractions of the duration).
+_RANGE_SAMPLES = 21
+
+
+@dataclass(frozen=True, eq=False)
+class PoleSizing:
+    """How ``error_poles = [a, b]`` sized a controller's weights (SPEC §8).
+
+    ``kp = a·b`` (s⁻²) and ``kd = a + b`` (s⁻¹) per coordinate; ``inertia`` is the nominal M̄ at
+    ``time`` (s along the task, the sizing point), ``diag_min`` and ``diag_max`` the range of M̄'s
+    diagonal over the task, ``eig_min`` and ``eig_max`` that of its eigenvalues; ``weights``: the
+    fields the poles set, in scenario units (numbers or nested lists).
+    """
+
+    poles: tuple[float, float]
+    time: float
+    inertia: np.ndarray
+    diag_min: np.ndarray
+    diag_max: np.ndarray
+    eig_min: float
+    eig_max: float
+    weights: dict = field(default_factory=dict)
+
+    @property
+    def kp(self) -> float:
+        return pole_gains(*self.poles)[0]
+
+    @property
+    def kd(self) -> float:
+        return pole_gains(*self.poles)[1]
+
+    def to_dict(self) -> dict:
+        return {
+            "error_poles": list(self.poles), "kp": self.kp, "kd": self.kd, "sizing_time": self.time,
+            "inertia_at_sizing": self.inertia.tolist(), "inertia_diagonal_min": self.diag_min.tolist(),
+            "inertia_diagonal_max": self.diag_max.tolist(), "inertia_eigenvalue_min": self.eig_min,
+            "inertia_eigenvalue_max": self.eig_max, "weights": self.weights,
+        }
+
+
+def _with_sizing(out: dict, sizing: PoleSizing | None) -> dict:
+    if sizing is not None:
+        out["pole_sizing"] = sizing.to_dict()
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,6 +112,7 @@ class GameTheoryRecord:
     """Game-theory H∞ design (eq. 27, Chen, Lee & Feng): the closed-form solution."""
 
     solution: GameTheorySolution
+    sizing: PoleSizing | None = None
     kind: ClassVar[str] = "game"
 
     @property
@@ -70,7 +124,7 @@ class GameTheoryRecord:
         return GameTheoryLaw(self.solution)
 
     def to_dict(self) -> dict:
-        return self.solution.to_dict()
+        return _with_sizing(self.solution.to_dict(), self.sizing)
 
 
 @dataclass(frozen=True, eq=False)
@@ -78,6 +132,7 @@ class LpvRecord:
     """Quasi-LPV H∞ design (eq. 19): the certified synthesis."""
 
     synthesis: LpvSynthesis
+    sizing: PoleSizing | None = None
     kind: ClassVar[str] = "lpv"
 
     @property
@@ -105,7 +160,7 @@ class LpvRecord:
         return np.array(o.rho_upper), np.array(o.rate_bounds)
 
     def to_dict(self) -> dict:
-        return self.synthesis.to_dict()
+        return _with_sizing(self.synthesis.to_dict(), self.sizing)
 
 
 @dataclass(frozen=True, eq=False)
@@ -115,6 +170,7 @@ class PdRecord:
     kind: Literal["computed-torque", "hybrid"]
     kp: np.ndarray  # (n,) 1/s²
     kd: np.ndarray  # (n,) 1/s
+    sizing: PoleSizing | None = None
 
     @property
     def gamma(self) -> None:
@@ -133,13 +189,13 @@ class PdRecord:
         return ComputedTorqueLaw(self.kp, self.kd)
 
     def to_dict(self) -> dict:
-        return {
+        return _with_sizing({
             "method": self.kind.replace("-", "_"),
             "kp": self.kp.tolist(),
             "kd": self.kd.tolist(),
             "natural_frequency": self.natural_frequency.tolist(),
             "damping_ratio": self.damping_ratio.tolist(),
-        }
+        }, self.sizing)
 
 
 #: The design of a position law: one of the three records.
@@ -276,6 +332,64 @@ def lpv_design(spec: LpvSpec, nominal: CooperativeSystem, task: QuinticTask, *,
     return LpvRecord(syn)
 
 
+def _sizing_time(spec, task: QuinticTask) -> float:
+    """Where along the task M̄ sizes the weights: the quasi-LPV design's evaluation time, else mid-path."""
+    t = getattr(spec, "evaluation_time", None)
+    return task.duration / 2 if t is None else float(t)
+
+
+def pole_sizing(spec, nominal: CooperativeSystem, task: QuinticTask) -> tuple[PoleSizing, dict]:
+    """The weights ``error_poles = [a, b]`` give the controller ``spec`` (SPEC §8), with the sizing record.
+
+    Every law below makes each object coordinate of the nominal loop ë + k_d ė + k_p e = 0 with
+    k_p = a·b, k_d = a + b, up to M̄⁻¹C̄ (the velocity term the laws cancel only in part, ≈ 0.06 s⁻¹ on
+    the UR5e path) and, for game theory, M̄'s change along the task:
+
+    * computed torque and hybrid: ``kp = a·b``, ``kd = a + b`` directly (the law commands an
+      acceleration; M̄ cancels in the inverse dynamics);
+    * game theory: ``Q1 = I``, ``Q2 = a I``, ``R = (b M̄)⁻¹`` with M̄ at the sizing point: the closed
+      loop of eqs. (25), (28) is M̄ ṡ = −(C̄ + R⁻¹) s with s = T11 (ė + T11⁻¹T12 e), T11⁻¹T12 = Q1⁻¹Q2 =
+      a I, so ė + a e decays at M̄(x)⁻¹R⁻¹ = b M̄(x)⁻¹M̄(x*) (= b I at the sizing point x*), at any
+      admissible γ (R < γ² I is checked by the synthesis);
+    * quasi-LPV: ``(velocity_weight, position_weight)`` of
+      :func:`coopmanip.controllers.design.error_weights` at γ = ``backoff`` (the law commands an
+      acceleration, so M̄ does not enter); refused where that γ cannot place them
+      (:func:`~coopmanip.controllers.design.lpv_pole_floor`).
+
+    Returns ``(sizing, fields)``, ``fields`` the weights as ``spec`` fields (SI, scenario form).
+    """
+    a, b = spec.error_poles
+    t_star = _sizing_time(spec, task)
+    times = np.linspace(0.0, task.duration, _RANGE_SAMPLES)
+    try:
+        M_path = inertia_along_task(nominal, task, times)
+        M_star = inertia_along_task(nominal, task, [t_star])[0]
+    except KinematicsError as err:
+        raise ScenarioError(f"controller.error_poles: the nominal reduced inertia along the task cannot be "
+                            f"evaluated ({err})") from None
+    diag = np.diagonal(M_path, axis1=1, axis2=2)
+    eig = np.array([np.linalg.eigvalsh(0.5 * (M + M.T)) for M in M_path])
+    kp, kd = pole_gains(a, b)
+    if spec.kind == "game":
+        R = np.linalg.inv(b * 0.5 * (M_star + M_star.T))
+        fields = {"Q1": 1.0, "Q2": float(a), "Q12": 0.0, "R": 0.5 * (R + R.T)}
+    elif spec.kind == "lpv":
+        floor = lpv_pole_floor(a, b)
+        if spec.backoff < floor:
+            raise ScenarioError(
+                f"controller.error_poles: quasi-LPV H-infinity with z2 = u cannot place poles {a:g} and {b:g} s^-1 "
+                f"at gamma = backoff = {spec.backoff:g} (the damping floor, SPEC §8); set controller.backoff >= "
+                f"{math.ceil(floor * 1000) / 1000:g} or move the poles further apart")
+        w_v, w_p = error_weights(a, b, gamma=spec.backoff)
+        fields = {"velocity_weight": float(w_v), "position_weight": float(w_p)}
+    else:
+        fields = {"kp": kp, "kd": kd}
+    shown = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in fields.items()}
+    sizing = PoleSizing((float(a), float(b)), t_star, M_star, diag.min(axis=0), diag.max(axis=0),
+                        float(eig.min()), float(eig.max()), shown)
+    return sizing, fields
+
+
 def synthesize(
     scenario: Scenario, nominal: CooperativeSystem, task: QuinticTask, *, cache_dir: Path | None = None
 ) -> SynthesisRecord:
@@ -288,6 +402,18 @@ def synthesize(
     Raises :class:`coopmanip.synthesis.errors.SynthesisError` when no design exists.
     """
     c = scenario.controller
+    if c.error_poles is not None:
+        sizing, fields = pole_sizing(c, nominal, task)
+        c = c.model_construct(**{**{k: getattr(c, k) for k in type(c).model_fields}, **fields})
+        try:
+            record = _synthesize(c, nominal, task, cache_dir)
+        except SynthesisError as err:
+            raise SynthesisError(f"controller.error_poles = {list(sizing.poles)}: {err}") from None
+        return replace(record, sizing=sizing)
+    return _synthesize(c, nominal, task, cache_dir)
+
+
+def _synthesize(c, nominal: CooperativeSystem, task: QuinticTask, cache_dir: Path | None) -> SynthesisRecord:
     if c.kind == "game":
         from coopmanip.synthesis.game import solve_game_theory
 

@@ -95,7 +95,34 @@ def _lpv_gain_lines(syn) -> list[str]:
 
 
 def synthesis_lines(name: str, record: SynthesisRecord) -> list[str]:
-    """A design record: the method, γ, the gains or the LMI certificate (eq. 27 or 19)."""
+    """A design record: the method, γ, the gains or the LMI certificate (eq. 27 or 19), and how
+    ``error_poles`` sized the weights where they did (:func:`pole_sizing_lines`)."""
+    return _record_lines(name, record) + pole_sizing_lines(record)
+
+
+def pole_sizing_lines(record: SynthesisRecord) -> list[str]:
+    """``error_poles`` designs: M̄'s range along the task, k_p = ab and k_d = a + b, the weights they give."""
+    sz = record.sizing
+    if sz is None:
+        return []
+    a, b = sz.poles
+    weights = "   ".join(f"{k} = (b M-bar)^-1 at t = {sz.time:g} s (above)" if np.ndim(v) == 2 else f"{k} = {v:.6g}"
+                           for k, v in sz.weights.items())
+    return [
+        f"  error poles (s + {a:g})(s + {b:g}) on every coordinate: kp = ab = {sz.kp:.6g} 1/s^2, "
+        f"kd = a + b = {sz.kd:.6g} 1/s",
+        f"  nominal reduced inertia M-bar along the task: diagonal min {_numbers(sz.diag_min)}, max "
+        f"{_numbers(sz.diag_max)}; eigenvalues in [{sz.eig_min:.4g}, {sz.eig_max:.4g}] (kg, kg m^2); "
+        f"sized at t = {sz.time:g} s",
+        f"  weights from the poles: {weights}",
+    ]
+
+
+def _numbers(v) -> str:
+    return "[" + ", ".join(f"{x:.4g}" for x in np.asarray(v, dtype=float)) + "]"
+
+
+def _record_lines(name: str, record: SynthesisRecord) -> list[str]:
     if isinstance(record, GameTheoryRecord):
         sol = record.solution
         return [
