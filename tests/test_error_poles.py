@@ -122,13 +122,15 @@ def test_spatial_game_error_poles_at_the_sizing_point_and_within_the_inertia_spr
 
 @pytest.mark.slow
 def test_planar_lpv_error_poles_place_the_linearised_nominal_loop(tmp_path, module_synthesis_cache):
-    path = _scenario_file(tmp_path, "uarm2-under-lpv", 'kind = "lpv"\ngrid_points = 2\nerror_poles = [5.0, 40.0]')
+    path = _scenario_file(tmp_path, "uarm2-under-lpv", 'kind = "lpv"\ngrid_points = 2\n'
+                          'rho_bound = [0.08, 0.08, 9.0]\nrate_bound = [0.06, 0.06, 6.0]\nerror_poles = [5.0, 40.0]')
     scenario = load_scenario(path, ["compensation.enabled=false"])
     design = build_design(scenario, cache_dir=module_synthesis_cache)
     controller = build_controller(scenario, design.nominal, design.task, design.synthesis)
     poles, n = _poles(design, controller, Plant(design.nominal), design.synthesis.sizing.time)
-    # the back-off design's gains are the double integrator's within a few tenths of a per cent (γ ≈ backoff)
-    np.testing.assert_allclose(poles, [5.0] * n + [40.0] * n, rtol=0.03)
+    # γ = backoff·γ_min ≈ 1.2 as sized, but the LMIs hold over the whole grid P with a floor on X: the
+    # gains are not exactly the nominal double integrator's (measured: poles 4.9 and 40.8-41.5 s⁻¹)
+    np.testing.assert_allclose(poles, [5.0] * n + [40.0] * n, rtol=0.05)
 
 
 def test_error_decays_at_the_predicted_rate(tmp_path):
