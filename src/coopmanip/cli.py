@@ -191,6 +191,16 @@ def _cmd_synthesize(args) -> int:
     return EXIT_OK
 
 
+def _cmd_init(args) -> int:
+    from coopmanip.experiments.init import write_init
+
+    choice = write_init(args.urdf, args.tip, args.out, arms=args.arms, obj=args.object, force=args.force)
+    print(f"wrote {args.out}: {args.arms} arms on a circle of radius {choice.radius:.3f} m, the {args.object} "
+          f"{choice.height:.3f} m up; smallest arm-Jacobian singular value along the task {choice.min_sigma:.3f}; "
+          f"run it with `coopmanip run {args.out} --out DIR`")
+    return EXIT_OK
+
+
 def _cmd_run(args) -> int:
     from coopmanip.experiments.scenario import load_scenario
     from coopmanip.io.results import claim_out_dir, write_run
@@ -341,6 +351,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", metavar="SCENARIO")
     overrides(p)
     quiet(p)
+
+    p = add("init", "write a working, commented scenario for your own robot (a six-joint URDF)", _cmd_init,
+            "Write a scenario for arms from URDF: bases on a circle facing the object, grasps at its faces, the base "
+            "distance and height tried from the arm's reach with the task-path check, q_home by inverse "
+            "kinematics, game-theory control sized by error_poles and the effort-scaled disturbance.")
+    p.add_argument("--urdf", required=True, metavar="FILE", help="the robot's URDF file")
+    p.add_argument("--tip", required=True, metavar="FRAME", help="the grasp frame (six joints from the root)")
+    p.add_argument("--arms", type=int, default=2, metavar="N", help="arms around the object (2 to 4; default 2)")
+    p.add_argument("--object", choices=("box", "bar"), default="box", help="the object held (default box)")
+    p.add_argument("--out", required=True, metavar="FILE", help="the scenario file to write")
+    p.add_argument("--force", action="store_true", help="replace an existing file")
 
     p = add("run", "run one scenario and write its run directory", _cmd_run,
             "Simulate SCENARIO (plant with friction and parameter error, sampled controller, disturbance) and "
