@@ -75,6 +75,11 @@ def test_init_refuses_a_missing_urdf(tmp_path):
     _refused(tmp_path, ["--urdf", tmp_path / "nope.urdf", "--tip", "tool0", "--out", tmp_path / "s.toml"], "--urdf")
 
 
+def test_init_refuses_a_file_that_is_not_urdf(tmp_path):
+    (tmp_path / "robot.urdf").write_text("not xml")
+    _refused(tmp_path, ["--urdf", tmp_path / "robot.urdf", "--tip", "tool0", "--out", tmp_path / "s.toml"], "--urdf")
+
+
 def test_init_refuses_an_unknown_frame(tmp_path):
     _refused(tmp_path, ["--urdf", UR5E, "--tip", "no_such_frame", "--out", tmp_path / "s.toml"], "--tip")
 

@@ -352,17 +352,6 @@ def build_parser() -> argparse.ArgumentParser:
     overrides(p)
     quiet(p)
 
-    p = add("init", "write a working, commented scenario for your own robot (a six-joint URDF)", _cmd_init,
-            "Write a scenario for arms from URDF: bases on a circle facing the object, grasps at its faces, the base "
-            "distance and height tried from the arm's reach with the task-path check, q_home by inverse "
-            "kinematics, game-theory control sized by error_poles and the effort-scaled disturbance.")
-    p.add_argument("--urdf", required=True, metavar="FILE", help="the robot's URDF file")
-    p.add_argument("--tip", required=True, metavar="FRAME", help="the grasp frame (six joints from the root)")
-    p.add_argument("--arms", type=int, default=2, metavar="N", help="arms around the object (2 to 4; default 2)")
-    p.add_argument("--object", choices=("box", "bar"), default="box", help="the object held (default box)")
-    p.add_argument("--out", required=True, metavar="FILE", help="the scenario file to write")
-    p.add_argument("--force", action="store_true", help="replace an existing file")
-
     p = add("run", "run one scenario and write its run directory", _cmd_run,
             "Simulate SCENARIO (plant with friction and parameter error, sampled controller, disturbance) and "
             "write DIR atomically: summary.json, model.json, trajectory.npz, figures/. Prints the indexes "
@@ -432,6 +421,17 @@ def build_parser() -> argparse.ArgumentParser:
     from coopmanip.campaign.cli import add_campaign_parser
 
     add_campaign_parser(sub)
+
+    p = add("init", "write a working, commented scenario for your own robot (a six-joint URDF)", _cmd_init,
+            "Write a scenario for arms from URDF: bases on a circle facing the object, grasps at its faces, the base "
+            "distance and height tried from the arm's reach with the task-path check, q_home by inverse "
+            "kinematics, game-theory control sized by error_poles and the effort-scaled disturbance.")
+    p.add_argument("--urdf", required=True, metavar="FILE", help="the robot's URDF file")
+    p.add_argument("--tip", required=True, metavar="FRAME", help="the grasp frame (six joints from the root)")
+    p.add_argument("--arms", type=int, default=2, metavar="N", help="arms around the object (2 to 4; default 2)")
+    p.add_argument("--object", choices=("box", "bar"), default="box", help="the object held (default box)")
+    p.add_argument("--out", required=True, metavar="FILE", help="the scenario file to write")
+    p.add_argument("--force", action="store_true", help="replace an existing file")
     return parser
 
 

@@ -59,10 +59,13 @@ def _chain(urdf: Path, tip: str):
 
     try:
         text = read_urdf(urdf)
+        if not text.lstrip().startswith("<"):
+            raise ScenarioError(f"--urdf: {str(urdf)!r} is not XML; give the robot's URDF file")
+        parsed = parse_urdf(text)
     except UrdfError as err:
         raise ScenarioError(f"--urdf: {str(err).splitlines()[0]}") from None
     try:
-        joints = chain_joints(parse_urdf(text), tip)
+        joints = chain_joints(parsed, tip)
     except UrdfError as err:
         raise ScenarioError(f"--tip: {str(err).splitlines()[0]}") from None
     if len(joints) != 6:
