@@ -232,3 +232,27 @@ def test_synthesize_prints_the_sizing(tmp_path):
     assert "kp = ab = 400 1/s^2, kd = a + b = 50 1/s" in out
     assert re.search(r"M-bar along the task: diagonal min \[[^\]]+\], max \[[^\]]+\]; eigenvalues in", out)
     assert "kp = [400.0, 400.0, 400.0]" in out
+
+
+@settings(max_examples=100, deadline=None)
+@given(a=st.floats(allow_nan=True, allow_infinity=True), b=st.floats(allow_nan=True, allow_infinity=True))
+def test_error_poles_are_two_finite_positive_numbers(a, b):
+    from pydantic import ValidationError
+
+    from coopmanip.experiments.scenario import HybridSpec
+
+    ok = all(math.isfinite(v) and 0 < v <= 1e6 for v in (a, b))
+    if ok:
+        assert HybridSpec.model_validate({"kind": "hybrid", "error_poles": [a, b]}).error_poles == (a, b)
+    else:
+        with pytest.raises(ValidationError, match="error_poles"):
+            HybridSpec.model_validate({"kind": "hybrid", "error_poles": [a, b]})
+
+
+def test_game_poles_its_gamma_cannot_take_name_error_poles(tmp_path):
+    """R = (b M̄)⁻¹ must stay below γ² I: a slow velocity pole on the light roll axis of the UR5e pair
+    (M̄ ≈ 0.008 kg m², b = 2 s⁻¹: R ≈ 60 > γ² = 16) is refused naming the field."""
+    path = _scenario_file(tmp_path, "ur5e-under-game", 'kind = "game"\ngamma = 4.0\nerror_poles = [1.0, 2.0]')
+    code, out, err = cli(["synthesize", path])
+    assert code == 2 and not out
+    assert len(err.strip().splitlines()) == 1 and "controller.error_poles" in err and "gamma" in err
