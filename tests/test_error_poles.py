@@ -133,6 +133,7 @@ def test_planar_lpv_error_poles_place_the_linearised_nominal_loop(tmp_path, modu
     np.testing.assert_allclose(poles, [5.0] * n + [40.0] * n, rtol=0.05)
 
 
+@pytest.mark.slow
 def test_error_decays_at_the_predicted_rate(tmp_path):
     """A short closed loop from a 1 cm error in x: e(t) = e0 (b e^{-at} − a e^{-bt})/(b − a), ė(0) = 0."""
     a, b = 5.0, 20.0
