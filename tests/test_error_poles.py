@@ -257,3 +257,16 @@ def test_game_poles_its_gamma_cannot_take_name_error_poles(tmp_path):
     code, out, err = cli(["synthesize", path])
     assert code == 2 and not out
     assert len(err.strip().splitlines()) == 1 and "controller.error_poles" in err and "gamma" in err
+
+
+@pytest.mark.slow
+def test_spatial_lpv_error_poles_place_the_linearised_nominal_loop(tmp_path, module_synthesis_cache):
+    """The UR5e pair scheduled on x: the gains land within 0.2 % of (k_p, k_d) = (500, 60) (measured), so the
+    poles within 1 % of 10 and 50 s⁻¹."""
+    table = ('kind = "lpv"\nschedule = ["x"]\nrho_bound = [0.05]\nrate_bound = [0.06]\ngrid_points = 3\n'
+             'error_poles = [10.0, 50.0]')
+    scenario = load_scenario(_scenario_file(tmp_path, "ur5e-under-lpv", table))
+    design = build_design(scenario, cache_dir=module_synthesis_cache)
+    controller = build_controller(scenario, design.nominal, design.task, design.synthesis)
+    poles, n = _poles(design, controller, Plant(design.nominal), design.synthesis.sizing.time)
+    np.testing.assert_allclose(poles, [10.0] * n + [50.0] * n, rtol=0.01)
