@@ -7,9 +7,10 @@ wrenches ``h`` are solved together from the constrained equations (eq. 4 with
     [M  −Φᵀ] [θ̈]   [[0; τ_a + τ_d + τ_f] − C θ̇ − g]
     [Φ    0] [h ] = [−Φ̇ θ̇                       ].
 
-``τ_a`` is the torque the actuators deliver for the commanded ``τ`` (an optional
-deadzone per joint, :func:`actuator_torque`). The chain of non-redundant arms has the
-object's n DOF (3 in the plane, 6 in space),
+``τ_a`` is the torque the actuators deliver for the commanded ``τ`` (saturated at each
+joint's effort limit, a URDF's ``<limit effort>``, then an optional deadzone per joint,
+:func:`actuator_torque`). The chain of non-redundant arms has the object's n DOF (3 in
+the plane, 6 in space),
 so the integrated state is ``(x_o, ẋ_o)``; the joints follow from inverse kinematics
 on the branch held by continuity (closed form for the analytic planar arm, Newton's
 method seeded by the last ``q`` for URDF arms), and the loop closure is exact to
@@ -56,6 +57,7 @@ if TYPE_CHECKING:
 
 __all__ = ["SimulationError", "STATUS_OK", "STATUS_UNREACHABLE", "STATUS_NONFINITE", "STATUS_SPEED", "ActuatorFault",
            "first_control_step", "NEVER", "PlantState", "Accelerations", "constrained_dynamics", "actuator_torque",
+           "effort_limits", "saturated_torque",
            "Plant", "WindowedSineDisturbance", "PlantStep", "friction_stiffness", "choose_plant_step",
            "substeps_for", "check_substeps", "RK4_STABILITY_LIMIT", "STEP_SAFETY", "MAX_SUBSTEPS", "task_poses"]
 
@@ -162,10 +164,29 @@ def joint_friction(system: CooperativeSystem, dq) -> np.ndarray:
     return np.concatenate([a.friction(dq[sl]) for a, sl in zip(system.arms, system.slices)])
 
 
-def actuator_torque(system: CooperativeSystem, tau) -> np.ndarray:
-    """The torque the actuators deliver for the commanded ``tau``: ``sign(τ) max(|τ| − d, 0)``
-    with each joint's deadzone ``d`` (an arm's ``deadzone``; ``τ`` itself where ``d = 0``)."""
+def effort_limits(system: CooperativeSystem) -> np.ndarray:
+    """Each joint's effort limit (N m, stacked, arm 1's first): an arm's ``effort_limit`` (a URDF's ``<limit
+    effort>``), ``inf`` where it gives none or zero and for arms without limits (the planar analytic arms)."""
+    return np.concatenate([np.asarray(getattr(a, "effort_limit", np.full(a.n, np.inf)), float).reshape(a.n)
+                           for a in system.arms])
+
+
+def saturated_torque(system: CooperativeSystem, tau) -> np.ndarray:
+    """``tau`` clipped to ``±`` each joint's :func:`effort_limits`: what a drive delivers of a command beyond
+    its limit (``tau`` itself where every joint is unlimited). The one saturation rule: the plant applies it
+    in :func:`actuator_torque` and records it in :meth:`Plant.applied_torque` (``tau_applied``)."""
     tau = np.asarray(tau, dtype=float)
+    limit = effort_limits(system)
+    if not np.any(np.isfinite(limit)):
+        return tau
+    return np.clip(tau, -limit, limit)
+
+
+def actuator_torque(system: CooperativeSystem, tau, *, saturate: bool = True) -> np.ndarray:
+    """The torque the actuators deliver for the commanded ``tau``: saturated at each joint's effort limit
+    (:func:`saturated_torque`; not with ``saturate=False``), then ``sign(τ) max(|τ| − d, 0)`` with each
+    joint's deadzone ``d`` (an arm's ``deadzone``; ``τ`` itself where ``d = 0``)."""
+    tau = saturated_torque(system, tau) if saturate else np.asarray(tau, dtype=float)
     dead = [getattr(a, "deadzone", None) for a in system.arms]
     if not any(d is not None and any(d) for d in dead):
         return tau
@@ -376,6 +397,7 @@ class Plant:
     substeps: int | str = "auto"
     max_speed: float = 50.0  # rad/s or m/s; beyond this the run has diverged
     fault: ActuatorFault | None = None  # an actuator that stops delivering torque (SPEC §7)
+    saturate: bool = True  # the drives saturate at the joints' effort limits (SPEC §8; saturated_torque)
     _chain: SpatialChain | None = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -411,8 +433,15 @@ class Plant:
         return choose_plant_step(self.system, dt, state.x_o[None]).substeps
 
     def applied_torque(self, tau, k: int, dt: float) -> np.ndarray:
-        """What the actuators deliver at control step ``k`` (``dt`` apart) when ``tau`` is commanded."""
-        return np.asarray(tau, float) if self.fault is None else self.fault.applied(tau, k, dt)
+        """What the actuators deliver at control step ``k`` (``dt`` apart) when ``tau`` is commanded: ``tau``
+        but at a failed joint (:class:`ActuatorFault`), saturated at the effort limits (:func:`saturated_torque`,
+        with :attr:`saturate`); the trajectory's ``tau_applied``. The deadzone acts inside the plant's step."""
+        tau = np.asarray(tau, float) if self.fault is None else self.fault.applied(tau, k, dt)
+        return saturated_torque(self.system, tau) if self.saturate else tau
+
+    def _delivered(self, tau) -> np.ndarray:
+        """The actuators' torque for the held command ``tau`` (:func:`actuator_torque`)."""
+        return actuator_torque(self.system, tau, saturate=self.saturate)
 
     def initial_state(self, x_o, dx_o=None, t: float = 0.0) -> PlantState:
         dx_o = np.zeros(self.system.n) if dx_o is None else np.asarray(dx_o, dtype=float)
@@ -430,17 +459,17 @@ class Plant:
 
     def _rate(self, t, x_o, dx_o, q_near, tau, joints=None):
         q, dq = self._joints(t, x_o, dx_o, q_near) if joints is None else joints
-        acc = constrained_dynamics(self.system, x_o, dx_o, q, dq, actuator_torque(self.system, tau) + self.tau_d(t))
+        acc = constrained_dynamics(self.system, x_o, dx_o, q, dq, self._delivered(tau) + self.tau_d(t))
         return acc.ddx_o, q
 
     def outputs(self, state: PlantState, tau) -> Accelerations:
         """Accelerations, wrenches ``h`` and friction at a state under the commanded torque ``tau`` (+ ``τ_d``)."""
         if self._chain is not None:
-            acc = self._accelerations(state, actuator_torque(self.system, tau) + self.tau_d(state.t))
+            acc = self._accelerations(state, self._delivered(tau) + self.tau_d(state.t))
             return Accelerations(acc.ddx_o, acc.ddq, acc.h, acc.tau_friction)
         return constrained_dynamics(
             self.system, state.x_o, state.dx_o, state.q, state.dq,
-            actuator_torque(self.system, tau) + self.tau_d(state.t)
+            self._delivered(tau) + self.tau_d(state.t)
         )
 
     def object_wrenches(self, state: PlantState, h) -> np.ndarray:
@@ -534,7 +563,7 @@ class Plant:
         """Advance by ``dt`` with the torque ``tau`` held (zero-order hold), RK4 in :attr:`substeps` substeps."""
         tau = np.asarray(tau, dtype=float)
         if self._chain is not None:
-            return self._step_spatial(state, actuator_torque(self.system, tau), dt)
+            return self._step_spatial(state, self._delivered(tau), dt)
         t, x, v, q = state.t, state.x_o, state.dx_o, state.q
         substeps = self._substeps(state, dt)
         h = dt / substeps

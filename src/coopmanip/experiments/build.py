@@ -67,6 +67,12 @@ __all__ = [
     "build_design",
     "build_experiment",
     "design_inputs",
+    "choose_q_home",
+    "check_start_limits",
+    "with_start",
+    "chosen_starts",
+    "within_limits",
+    "START_SEEDS",
 ]
 
 #: Path sampling for :func:`check_task_path`: one pose every 5 ms of the run.
@@ -128,12 +134,176 @@ def urdf_text(scenario: Scenario, i: int) -> str:
         raise ScenarioError(f"system.arms[{i}].{err}") from None
 
 
+# --- the start configuration (SPEC §8) --------------------------------------------------------
+
+#: The automatic start (:func:`choose_q_home`) seeds Newton's inverse kinematics at the URDF's zero and at
+#: the first ``START_SEEDS`` points of the Halton sequence (bases 2, 3, 5, 7, 11, 13) scaled into each joint's
+#: position limits clipped to [−180°, 180°]: a deterministic set covering the branches of a six-joint arm.
+START_SEEDS = 48
+#: The automatic start scores each branch along the task path sampled every ``START_PATH_STEP`` s (IK by
+#: continuity, as :func:`check_task_path` does at its 5 ms).
+START_PATH_STEP = 0.02
+_PRIMES = (2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37)
+_start_memo: dict[str, tuple[float, ...]] = {}
+
+
+def _halton(count: int, dims: int) -> np.ndarray:
+    """The first ``count`` points (from index 1) of the Halton sequence in ``[0, 1)^dims``."""
+    out = np.zeros((count, dims))
+    for d in range(dims):
+        base = _PRIMES[d % len(_PRIMES)]
+        for k in range(count):
+            f, i, x = 1.0, k + 1, 0.0
+            while i:
+                f /= base
+                x += f * (i % base)
+                i //= base
+            out[k, d] = x
+    return out
+
+
+def _into_limits(q, lower, upper) -> np.ndarray | None:
+    """``q`` with each angle moved by whole turns to its value nearest 0 within ``[lower, upper]``, or ``None``
+    if some angle has no such value."""
+    q = np.asarray(q, dtype=float)
+    wrapped = (q + np.pi) % (2 * np.pi) - np.pi
+    out = wrapped.copy()
+    for j in range(q.size):
+        if not lower[j] <= out[j] <= upper[j]:
+            turns = np.ceil((lower[j] - out[j]) / (2 * np.pi)) if out[j] < lower[j] else -np.ceil(
+                (out[j] - upper[j]) / (2 * np.pi))
+            out[j] += 2 * np.pi * turns
+        if not lower[j] - 1e-12 <= out[j] <= upper[j] + 1e-12:
+            return None
+    return out
+
+
+def within_limits(arm, q) -> int | None:
+    """The first joint (0-based) of ``arm`` whose angle in ``q`` is outside its position limits, or ``None``
+    (always ``None`` for an arm without limits)."""
+    if not hasattr(arm, "position_limits"):
+        return None
+    lower, upper = arm.position_limits
+    q = np.asarray(q, dtype=float)
+    bad = np.flatnonzero((q < lower - 1e-9) | (q > upper + 1e-9))
+    return int(bad[0]) if bad.size else None
+
+
+def _branch_score(arm, targets: np.ndarray, q0: np.ndarray) -> tuple[bool, float]:
+    """``(within the limits all along, smallest tip-Jacobian singular value)`` of the branch through ``q0``:
+    inverse kinematics continued along ``targets``; ``(False, -inf)`` if it loses the path."""
+    q, inside, smallest = q0, True, np.inf
+    for k, T in enumerate(targets):
+        if k:
+            try:
+                q = arm.inverse_kinematics(T, q_near=q)
+            except (KinematicsError, np.linalg.LinAlgError):
+                return False, -np.inf
+        inside = inside and within_limits(arm, q) is None
+        smallest = min(smallest, float(np.linalg.svd(arm.tip_jacobian(q), compute_uv=False)[-1]))
+    return inside, smallest
+
+
+def choose_q_home(arm, targets: np.ndarray, *, field: str = "system.arms[i]") -> np.ndarray:
+    """The start configuration of ``arm`` (rad) when its ``q_home`` is not given (SPEC §8).
+
+    Newton's inverse kinematics of the start tip pose ``targets[0]`` from the URDF's zero and the
+    :data:`START_SEEDS` Halton seeds in the joint limits; the solutions within the position limits
+    (each angle by whole turns nearest 0), distinct; among them the branch that stays within the limits
+    along ``targets`` (the tip transforms along the task path) and whose smallest arm-Jacobian singular value
+    along it is largest (the first found on a tie: deterministic). :class:`ScenarioError` naming
+    ``field``'s ``q_home`` when no seed reaches the start within the limits.
+    """
+    lower, upper = arm.position_limits
+    lo, hi = np.maximum(lower, -np.pi), np.minimum(upper, np.pi)
+    seeds = np.vstack([np.zeros(arm.n), lo + (hi - lo) * _halton(START_SEEDS, arm.n)])
+    solutions: list[np.ndarray] = []
+    for seed in seeds:
+        try:
+            q = arm.inverse_kinematics(targets[0], q_near=seed)
+        except (KinematicsError, np.linalg.LinAlgError):
+            continue
+        q = _into_limits(q, lower, upper)
+        if q is not None and not any(np.allclose(q, other, atol=1e-6) for other in solutions):
+            solutions.append(q)
+    if not solutions:
+        raise ScenarioError(f"{field}.q_home: not given, and the inverse kinematics of the task's start pose found "
+                            f"no configuration within the URDF's joint limits from {len(seeds)} seeds; move the "
+                            "task's start pose (task.x_start, task.waypoints) or the arm's base, or give q_home (deg)")
+    scores = [_branch_score(arm, targets, q) for q in solutions]
+    best = max(range(len(solutions)), key=lambda k: (scores[k][0], scores[k][1], -k))
+    return solutions[best]
+
+
+def _start_targets(scenario: Scenario, obj: SpatialObject, i: int) -> np.ndarray:
+    """Arm ``i``'s tip transforms along the task path, one every :data:`START_PATH_STEP` s over the horizon the
+    build checks (the task and the run, whichever is longer)."""
+    task = build_task(scenario)
+    duration = max(task.duration, scenario.duration)
+    times = np.linspace(0.0, duration, max(2, int(np.ceil(duration / START_PATH_STEP)) + 1))
+    return np.array([obj.grasp_targets(x)[i] for x in task.reference(times)[0]])
+
+
+def _start_key(scenario: Scenario, i: int, text: str) -> str:
+    import hashlib
+
+    parts = scenario.model_dump_json(include={"task", "simulation"}) + repr(scenario.duration)
+    a = scenario.system.arms[i]
+    body = "\0".join([parts, text, str(a.tip_frame), repr(a.joints), repr(a.base), repr(i),
+                       scenario.system.object.model_dump_json()])
+    return hashlib.sha256(body.encode()).hexdigest()
+
+
+def with_start(scenario: Scenario, nominal: CooperativeSystem) -> Scenario:
+    """``scenario`` with every URDF arm's ``q_home`` (deg) that it leaves out filled with the start
+    configuration the build chose (:func:`choose_q_home`): what the run's resolved scenario records."""
+    arms = scenario.system.arms
+    if arms is None or all(a.urdf is None or a.q_home is not None for a in arms):
+        return scenario
+    filled = [a if a.urdf is None or a.q_home is not None else
+              a.model_copy(update={"q_home": [float(v) for v in np.degrees(arm.q_home)]})
+              for a, arm in zip(arms, nominal.arms)]
+    return scenario.model_copy(update={"system": scenario.system.model_copy(update={"arms": filled})})
+
+
+def chosen_starts(scenario: Scenario, nominal: CooperativeSystem) -> dict[str, list[float]]:
+    """``{"system.arms[i].q_home": [deg …]}`` for each URDF arm whose start the build chose (no q_home given)."""
+    arms = scenario.system.arms or ()
+    return {f"system.arms[{i}].q_home": [round(float(v), 4) for v in np.degrees(arm.q_home)]
+            for i, (a, arm) in enumerate(zip(arms, nominal.arms)) if a.urdf is not None and a.q_home is None}
+
+
+def check_start_limits(scenario: Scenario, system: CooperativeSystem, x0) -> None:
+    """Refuse a start configuration outside the URDF's position limits (SPEC §8): each arm's ``q_home`` and the
+    inverse kinematics' solution at the task's start pose ``x0``, naming ``system.arms[i].q_home`` and the
+    joint."""
+    q = joint_state(system, x0)
+    for i, (arm, sl) in enumerate(zip(system.arms, system.slices)):
+        if not hasattr(arm, "position_limits"):
+            continue
+        for what, values in (("q_home", np.asarray(arm.q_home)), ("the start configuration", q[sl])):
+            j = within_limits(arm, values)
+            if j is None:
+                continue
+            lower, upper = np.degrees(arm.position_limits[0][j]), np.degrees(arm.position_limits[1][j])
+            how = "" if what == "q_home" else (" (the inverse kinematics of the task's start pose from q_home, "
+                                               f"q = {np.round(np.degrees(q[sl]), 2).tolist()}°)")
+            raise ScenarioError(
+                f"system.arms[{i}].q_home: {what}{how} puts joint {arm.joints[j]!r} at "
+                f"{np.degrees(values[j]):.2f}°, outside its URDF position limits [{lower:g}, {upper:g}]°; give a "
+                "q_home within the limits (on a branch that holds the task's start pose), or leave q_home out to "
+                "have it chosen")
+
+
 def _spatial_system(scenario: Scenario) -> CooperativeSystem:
-    """Arms from URDF (SPEC §5) holding a spatial object; each arm error names its table."""
+    """Arms from URDF (SPEC §5) holding a spatial object; each arm error names its table. An arm without
+    ``q_home`` gets the start :func:`choose_q_home` chooses along the task path."""
     from coopmanip.model.urdf import UrdfArm, UrdfError
 
     spec = scenario.system
     mask = spec.passive_mask
+    o = spec.object
+    obj = SpatialObject(o.mass, o.inertia_tensor(), tuple(_pose_si(g) for g in o.grasps))
     arms, start = [], 0
     for i, a in enumerate(spec.arms):
         field = f"system.arms[{i}]"
@@ -145,6 +315,11 @@ def _spatial_system(scenario: Scenario) -> CooperativeSystem:
                           q_home=tuple(np.radians(a.q_home)) if a.q_home is not None else ())
         except UrdfError as err:
             raise ScenarioError(f"{field}.{str(err).splitlines()[0]}") from None
+        if a.q_home is None and arm.n == 6 and len(o.grasps) == len(spec.arms):
+            key = _start_key(scenario, i, text)
+            if key not in _start_memo:
+                _start_memo[key] = tuple(choose_q_home(arm, _start_targets(scenario, obj, i), field=field))
+            arm = dataclasses.replace(arm, q_home=_start_memo[key])
         if not np.linalg.eigvalsh(arm.terms(arm.q_home, np.zeros(arm.n), spec.gravity).M)[0] > 0:
             raise ScenarioError(f"{field}.urdf: the joint-space inertia M(q) is singular at q_home: a joint moves "
                                 "no mass (give the links moved by each joint an <inertial>)")
@@ -156,8 +331,6 @@ def _spatial_system(scenario: Scenario) -> CooperativeSystem:
             )
         arms.append(arm)
         start += n
-    o = spec.object
-    obj = SpatialObject(o.mass, o.inertia_tensor(), tuple(_pose_si(g) for g in o.grasps))
     return CooperativeSystem(arms=tuple(arms), obj=obj, gravity=tuple(spec.gravity))
 
 
@@ -427,6 +600,7 @@ def build_design(scenario: Scenario, *, cache_dir: Path | None = None) -> Design
     path = check_task_path(nominal, task, duration=max(task.duration, scenario.duration),
                            min_sigma=scenario.task.min_sigma, pitch_margin=math.radians(scenario.task.pitch_margin),
                            cache_dir=default_cache_dir() if cache_dir is None else cache_dir)
+    check_start_limits(scenario, nominal, task.reference(0.0)[0])
     return Design(scenario, nominal, task, path, synthesize(scenario, nominal, task, cache_dir=cache_dir))
 
 
@@ -444,6 +618,7 @@ class Experiment:
     controller: CooperativeController
     switch: ControllerSwitch | None = None  # the controller's response to an actuator fault (SPEC §7)
     plant_step: PlantStep | None = None  # how the plant integrates a control period (coopmanip.plant.choose_plant_step)
+    chosen_start: dict | None = None  # the q_home (deg) chosen for arms that give none (chosen_starts)
 
     @property
     def engine(self) -> str:
@@ -475,8 +650,8 @@ def build_experiment(scenario: Scenario, *, cache_dir: Path | None = None, desig
     plant = Plant(truth, disturbance=build_disturbance(scenario, truth), fault=fault,
                   substeps=scenario.simulation.plant_substeps)
     plant, plant_step = plant.resolved(controller.dt, task_poses(d.task, scenario.duration))  # once, along the task
-    return Experiment(scenario, d.nominal, truth, plant, d.task, d.path_check, d.synthesis, controller, switch,
-                      plant_step)
+    return Experiment(with_start(scenario, d.nominal), d.nominal, truth, plant, d.task, d.path_check, d.synthesis,
+                      controller, switch, plant_step, chosen_starts(scenario, d.nominal) or None)
 
 
 def build_fault(scenario: Scenario, controller: CooperativeController) -> tuple[ActuatorFault | None,

@@ -9,6 +9,7 @@ and ν must be checked") and the software versions that produced it.
 from __future__ import annotations
 
 import functools
+import math
 import platform
 import time
 from dataclasses import dataclass
@@ -28,7 +29,8 @@ from coopmanip.model.system import CooperativeSystem
 from coopmanip.plant import PlantStep
 from coopmanip.simulation import SensorNoise, Trajectory, measured_arrays, simulate
 
-__all__ = ["RunResult", "run_scenario", "run_experiment", "lpv_validity", "software_versions"]
+__all__ = ["RunResult", "run_scenario", "run_experiment", "lpv_validity", "software_versions", "limit_summary",
+           "limit_warnings", "start_notes"]
 
 _PACKAGES = ("numpy", "scipy", "numba", "cvxpy", "clarabel", "pydantic", "matplotlib", "pin")
 
@@ -105,11 +107,97 @@ class RunResult:
     engine: str = "compiled"  # the simulation engine that ran it (coopmanip.simulation.simulate)
     fault: dict | None = None  # an actuator fault's event and transient (coopmanip.experiments.faults)
     plant_step: PlantStep | None = None  # the plant's RK4 substeps per control period and their rule
+    limits: dict | None = None  # how the run met the URDF's limits (limit_summary)
+    chosen_start: dict | None = None  # q_home (deg) chosen for arms that give none (build.chosen_starts)
 
     @property
     def arrays(self) -> dict[str, np.ndarray]:
         """The trajectory arrays of SPEC §4."""
         return self.trajectory.arrays()
+
+
+def _limited_joints(system: CooperativeSystem):
+    """``(arm, joint name, stacked index, arm)`` of every joint of an arm with URDF limits (arms 1-based)."""
+    for i, (arm, sl) in enumerate(zip(system.arms, system.slices)):
+        if hasattr(arm, "effort_limit"):
+            for j, name in enumerate(arm.joints):
+                yield i + 1, name, sl.start + j, arm, j
+
+
+def _excursion(values: np.ndarray, t: np.ndarray, lower: float, upper: float) -> tuple[float, float] | None:
+    """``(first time, worst excursion)`` of ``values`` beyond ``[lower, upper]``, or ``None`` if it stays within."""
+    beyond = np.maximum(values - upper, lower - values)
+    out = np.flatnonzero(beyond > 0)
+    if out.size == 0:
+        return None
+    return float(t[out[0]]), float(beyond.max())
+
+
+def limit_summary(system: CooperativeSystem, arrays: Mapping[str, np.ndarray]) -> dict[str, Any] | None:
+    """summary.json's ``"limits"``: how a run of arms from URDF met their ``<limit>`` values (SPEC §8).
+
+    ``effort``: per joint with an effort limit, the fraction of control samples at which the drive
+    saturated (the command beyond the limit, the delivered ``tau_applied`` at it). ``position`` and
+    ``velocity``: the joints whose ``q`` left ``[lower, upper]`` or whose ``|q̇|`` exceeded the velocity
+    limit, with the first control instant it did and the worst excursion beyond the limit (positions
+    in degrees). ``None`` for a system without URDF limits (planar analytic arms).
+    """
+    joints = list(_limited_joints(system))
+    if not joints:
+        return None
+    t, tau, applied = arrays["t"], arrays["tau"], arrays["tau_applied"]
+    q, dq = arrays["q"], arrays["dq"]
+    effort, position, velocity = [], [], []
+    for arm_no, name, k, arm, j in joints:
+        limit = float(arm.effort_limit[j])
+        if np.isfinite(limit):
+            at = (np.abs(tau[:, k]) > limit) & (np.abs(applied[:, k]) >= limit)
+            effort.append({"arm": arm_no, "joint": name, "limit_Nm": limit, "saturated_fraction": float(at.mean())})
+        lower, upper = arm.position_limits[0][j], arm.position_limits[1][j]
+        ex = _excursion(q[:, k], t, lower, upper)
+        if ex is not None:
+            position.append({"arm": arm_no, "joint": name, "lower_deg": math.degrees(lower),
+                             "upper_deg": math.degrees(upper), "first_time_s": ex[0],
+                             "worst_excursion_deg": math.degrees(ex[1])})
+        vmax = float(arm.velocity_limit[j])
+        ex = _excursion(dq[:, k], t, -vmax, vmax) if np.isfinite(vmax) else None
+        if ex is not None:
+            velocity.append({"arm": arm_no, "joint": name, "limit_rad_s": vmax, "first_time_s": ex[0],
+                             "worst_excursion_rad_s": ex[1]})
+    return {"effort": effort, "position": position, "velocity": velocity}
+
+
+def limit_warnings(limits: Mapping[str, Any] | None) -> list[str]:
+    """One warning line per kind of limit a run met (:func:`limit_summary`): saturated drives, joints beyond
+    their position or velocity limits; none for a run within them."""
+    if not limits:
+        return []
+    out = []
+    sat = [e for e in limits["effort"] if e["saturated_fraction"] > 0]
+    if sat:
+        out.append("effort limits: the drives saturated (the command clipped to the URDF's <limit effort>) at "
+                   + ", ".join(f"arm {e['arm']} {e['joint']} (±{e['limit_Nm']:g} N m) in "
+                               f"{100 * e['saturated_fraction']:.3g} % of the control samples" for e in sat)
+                   + "; summary.json's limits.effort")
+    if limits["position"]:
+        out.append("position limits: " + ", ".join(
+            f"arm {e['arm']} {e['joint']} left [{e['lower_deg']:g}, {e['upper_deg']:g}]° at t = "
+            f"{e['first_time_s']:.3f} s, by up to {e['worst_excursion_deg']:.3g}°" for e in limits["position"])
+            + "; summary.json's limits.position")
+    if limits["velocity"]:
+        out.append("velocity limits (reported, not enforced): " + ", ".join(
+            f"arm {e['arm']} {e['joint']} beyond ±{e['limit_rad_s']:g} rad/s at t = {e['first_time_s']:.3f} s, "
+            f"by up to {e['worst_excursion_rad_s']:.3g} rad/s" for e in limits["velocity"])
+            + "; summary.json's limits.velocity")
+    return out
+
+
+def start_notes(chosen: Mapping[str, Any] | None) -> list[str]:
+    """One line per arm whose start the build chose (no ``q_home`` given): the ``q_home`` in degrees, as a
+    scenario line to paste."""
+    return [f"start chosen: --set {field}='[{', '.join(f'{v:.4f}' for v in q)}]' (q_home not given: inverse "
+            "kinematics within the URDF's joint limits, the branch farthest from singular along the task)"
+            for field, q in (chosen or {}).items()]
 
 
 def run_experiment(experiment: Experiment, *, progress: Callable[[float], None] | None = None) -> RunResult:
@@ -130,6 +218,7 @@ def run_experiment(experiment: Experiment, *, progress: Callable[[float], None] 
         synthesis=experiment.synthesis, path_check=experiment.path_check, indexes=indexes, validity=validity,
         versions=software_versions(), elapsed_s=time.perf_counter() - start, engine=experiment.engine,
         fault=fault_summary(sc, arrays), plant_step=experiment.plant_step,
+        limits=limit_summary(experiment.truth, arrays), chosen_start=experiment.chosen_start,
     )
 
 

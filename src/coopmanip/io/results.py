@@ -169,6 +169,8 @@ def summary_dict(result) -> dict:
         "duration": sc.duration,
         "lpv_validity": result.validity,
         "fault": result.fault,
+        "limits": getattr(result, "limits", None),
+        "chosen_start": getattr(result, "chosen_start", None),
         "task_path": result.path_check.to_dict(),
         "seed": sc.seed,
         "versions": result.versions,
@@ -340,6 +342,10 @@ def write_run_files(result, directory: Path, *, figures: bool = True, animation:
         except Exception as err:  # nor is an animation
             check_terminated()
             warnings.append(f"animation skipped: {type(err).__name__}: {err}")
+    from coopmanip.experiments.run import limit_warnings, start_notes
+
+    warnings.extend(start_notes(summary.get("chosen_start")))
+    warnings.extend(limit_warnings(summary.get("limits")))
     summary["figures"] = [str(p.relative_to(directory)) for p in fig_paths if p.is_relative_to(directory)]
     np.savez(directory / TRAJECTORY_FILE, **arrays)
     write_json(directory / MODEL_FILE, model)

@@ -523,6 +523,27 @@ class UrdfArm:
     def n_twist(self) -> int:
         return 6
 
+    # -- the URDF's <limit> values, per joint in the order of ``joints`` (SPEC §8) --
+
+    @property
+    def effort_limit(self) -> np.ndarray:
+        """Each joint's ``<limit effort>`` (N m): what its drive can deliver; ``inf`` where the URDF gives none
+        or zero (unlimited)."""
+        e = np.array(self._ws.model.upperEffortLimit, dtype=float)
+        return np.where(e > 0, e, np.inf)
+
+    @property
+    def velocity_limit(self) -> np.ndarray:
+        """Each joint's ``<limit velocity>`` (rad/s); ``inf`` where the URDF gives none or zero."""
+        v = np.array(self._ws.model.upperVelocityLimit, dtype=float)
+        return np.where(v > 0, v, np.inf)
+
+    @property
+    def position_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(lower, upper)`` (rad) of each joint's ``<limit>``; ``∓inf`` for a continuous joint."""
+        m = self._ws.model
+        return np.array(m.lowerPositionLimit, dtype=float), np.array(m.upperPositionLimit, dtype=float)
+
     def _set_gravity(self, gravity) -> None:
         ws = self._ws
         if gravity is ws.gravity_key:
@@ -917,4 +938,5 @@ def arm_record(arm: UrdfArm) -> dict:
         "viscous_friction": list(arm.viscous),
         "coulomb_friction": list(arm.coulomb),
         "coulomb_velocity": arm.coulomb_velocity,
+        "q_home": np.degrees(arm.q_home).tolist(),  # deg, the scenario's unit: the start's branch
     }
