@@ -387,11 +387,13 @@ def test_underactuated_squeeze_law_in_closed_loop(under):
     test_underactuated_zero_passive_torque_and_squeeze), which the integral removes: with λ_c = λ^d +
     K_i ∫(λ^d − λ) dt the error obeys ė ≈ −K_i e, so with K_i = 40 s⁻¹ (raised from the paper's 0.9 to
     see it within a short run) it falls to ≈ e^{−6} ≈ 0.25 % of its start in 0.15 s; tolerance 2 % of the
-    largest initial error. The passive joint's commanded torque is zero at every sample."""
+    largest initial error. The passive joint's commanded torque is zero at every sample. The drives are
+    unlimited here (``saturate=False``): R = I commands ≈ 230 N m at the 28 N m wrist-3 joints, and the test
+    is of the law, not of the UR5e's drives (their saturation: tests/test_limits.py)."""
     sol = solve_game_theory(gamma=4, Q1=np.eye(6), Q2=10 * np.eye(6), Q12=np.zeros((6, 6)), R=np.eye(6))
     desired = np.array([3.0, -2.0, 1.0, 0.2, -0.1])
     ctl = CooperativeController(under, box_task(), GameTheoryLaw(sol), SqueezeLaw(40.0, desired), dt=1e-3)
-    traj = simulate(Plant(under), ctl, 0.15, engine="reference")
+    traj = simulate(Plant(under, saturate=False), ctl, 0.15, engine="reference")
     assert np.all(traj.tau[:, under.passive] == 0.0)
     err = traj.lam - desired
     assert np.abs(err[1]).max() > 0.1  # the hold's own squeeze is there to be removed
