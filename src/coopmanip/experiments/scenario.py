@@ -20,7 +20,8 @@ Sections (defaults in brackets):
   - arms from URDF (a spatial system, n = 6, SPEC §5): ``urdf`` (a path relative to the
     scenario file, or a bundled robot: "ur5e"), ``tip_frame``, ``joints`` (root first; by
     default every moving joint from the root to tip_frame),
-    ``base`` [x, y, z, roll°, pitch°, yaw°], ``q_home`` (deg, the IK seed), passive; the
+    ``base`` [x, y, z, roll°, pitch°, yaw°], ``q_home`` (deg, the IK seed; left out: chosen by
+    the build within the joint limits, SPEC §8), passive; the
     object's mass, ``inertia`` (3×3) or ``size`` (a uniform box), grasps
     ``[[x, y, z, roll°, pitch°, yaw°], …]`` (tip frame in the object frame); ``gravity``
     [[0, 0, −9.81]].
@@ -401,8 +402,9 @@ class ArmSpec(_Spec):
     file, or a bundled robot: ``"ur5e"``), ``tip_frame`` (the frame whose origin is the
     grasp point), ``joints`` (the revolute or continuous joints from the URDF root to the tip,
     root first; by default every moving joint of that chain), ``base = [x, y, z m, roll, pitch, yaw deg]`` (the URDF root in the world),
-    ``q_home`` (deg; the inverse kinematics' seed, which picks the branch). A bundled robot
-    supplies ``tip_frame``, ``joints`` and ``q_home``. Both: ``passive`` flags, one per joint.
+    ``q_home`` (deg; the inverse kinematics' seed, which picks the branch; within the URDF's
+    position limits; left out, the build chooses it: :func:`coopmanip.experiments.build.choose_q_home`).
+    A bundled robot supplies ``tip_frame``, ``joints`` and ``q_home``. Both: ``passive`` flags, one per joint.
     """
 
     urdf: str | None = Field(None, min_length=1)
