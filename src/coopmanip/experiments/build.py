@@ -13,7 +13,9 @@ text, :meth:`coopmanip.model.urdf.UrdfArm.with_parameter_error`). Before anythin
 synthesised the task path is checked over the task and the run, whichever is longer:
 every pose along it must be reachable by every arm with the arm Jacobian's smallest
 singular value above ``task.min_sigma``, and in space keep its pitch ``task.pitch_margin``
-away from ±90° (:func:`check_task_path`).
+away from ±90° (:func:`check_task_path`); the start configuration must lie within the URDF's
+position limits (:func:`check_start_limits`), and an arm from URDF without ``q_home`` gets the
+start :func:`choose_q_home` finds (SPEC §8).
 
 Planar analytic arms on a straight-line task run on the compiled kernels; everything
 else (arms from URDF, spatial systems, waypoint paths) on the numpy reference engine
@@ -277,6 +279,8 @@ def check_start_limits(scenario: Scenario, system: CooperativeSystem, x0) -> Non
     """Refuse a start configuration outside the URDF's position limits (SPEC §8): each arm's ``q_home`` and the
     inverse kinematics' solution at the task's start pose ``x0``, naming ``system.arms[i].q_home`` and the
     joint."""
+    if not any(hasattr(arm, "position_limits") for arm in system.arms):
+        return
     q = joint_state(system, x0)
     for i, (arm, sl) in enumerate(zip(system.arms, system.slices)):
         if not hasattr(arm, "position_limits"):
