@@ -21,11 +21,11 @@ from hypothesis import strategies as st
 
 from cli_in_process import BUG, cli
 from coopmanip.experiments import build as build_module
-from coopmanip.experiments.build import build_design, build_experiment, build_task, nominal_system
+from coopmanip.experiments.build import build_design, build_experiment, build_task, nominal_system, plant_system
 from coopmanip.experiments.run import limit_summary, run_experiment
 from coopmanip.experiments.scenario import ScenarioError, load_scenario
 from coopmanip.model.system import joint_state
-from coopmanip.plant import effort_limits, saturated_torque
+from coopmanip.plant import actuator_torque, effort_limits, saturated_torque
 from coopmanip.robots import bundled_urdf
 
 pytestmark = pytest.mark.usefixtures("module_synthesis_cache")
@@ -138,6 +138,17 @@ def _ur5e_system():
     if "s" not in _SYSTEM:
         _SYSTEM["s"] = nominal_system(load_scenario(SCENARIO))
     return _SYSTEM["s"]
+
+
+def test_the_deadzone_acts_on_the_saturated_torque():
+    """The drive saturates first, then the deadzone (2 N m) takes its share: ``sign(τ) max(|clip(τ)| − d, 0)``."""
+    truth = plant_system(load_scenario(SCENARIO, ["plant.deadzone=2.0"]))
+    limit = effort_limits(truth)
+    tau = np.array([200.0, -200.0, 10.0, 30.0, -1.0, -29.0] * 2)
+    dead = lambda x: np.copysign(np.maximum(np.abs(x) - 2.0, 0.0), x)  # noqa: E731
+    np.testing.assert_array_equal(actuator_torque(truth, tau), dead(np.clip(tau, -limit, limit)))
+    np.testing.assert_array_equal(actuator_torque(truth, tau)[:6], [148.0, -148.0, 8.0, 26.0, 0.0, -26.0])
+    np.testing.assert_array_equal(actuator_torque(truth, tau, saturate=False), dead(tau))
 
 
 def test_planar_analytic_arms_have_no_limits(uarm_full):
