@@ -192,6 +192,7 @@ def _mangled(old: str, new: str, text: str = ARM) -> str:
 #: (case, the URDF text or bytes, what the one line must say after ``system.arms[0].urdf: ``)
 BAD_FILES = [
     ("malformed XML", ARM[:200], "not valid XML"),
+    ("an undeclared prefix", _mangled("<link ", "<a:link ", ARM), "not valid XML (unbound prefix"),
     ("not a robot", "<html><body/></html>", "Could not find the 'robot' element"),
     ("binary", b"\x7fELF\x02\x01\x01\x00" + bytes(range(256)) * 4, "is a binary file"),
     ("latin-1", ARM.replace("test", "t\u00e9st").encode("latin-1"), "is not UTF-8 text"),

@@ -298,7 +298,12 @@ def parse_urdf(text: str) -> ParsedUrdf:
     except xml.parsers.expat.ExpatError as err:
         raise UrdfError(f"urdf: not valid XML ({xml.parsers.expat.ErrorString(err.code)}: line {err.lineno}, "
                         f"column {err.offset + 1}); fix the URDF file") from None
-    root = ET.fromstring(text)
+    try:
+        root = ET.fromstring(text)  # namespace-aware: a prefix without its declaration (``<a:b>``) fails here only
+    except ET.ParseError as err:
+        line, column = err.position
+        raise UrdfError(f"urdf: not valid XML ({str(err).split(':')[0]}: line {line}, column {column + 1}); fix the "
+                        "URDF file") from None
     model, failure, errors = _pinocchio_model(pin, text)
     if errors:
         raise UrdfError(f"urdf: {_parser_message(errors)}; fix the URDF")
