@@ -38,7 +38,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from cli_in_process import BUG, cli
+from helpers import cli, one_error_line, same_bits
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -76,26 +76,6 @@ def console(argv, **kw) -> subprocess.CompletedProcess:
                           env=_env(), timeout=300, check=False, **kw)
 
 
-def one_error_line(err: str) -> str:
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, lines
-    assert lines[0].startswith("coopmanip: error: "), lines[0]
-    assert "Traceback" not in err and BUG not in lines[0] and "unexpected" not in lines[0], lines[0]
-    return lines[0]
-
-
-def same_bits(a: pa.Table, b: pa.Table) -> bool:
-    """The same columns holding the same bits (NaN where a run finished, ``fail_time``, included)."""
-    if a.column_names != b.column_names or a.num_rows != b.num_rows:
-        return False
-    for name in a.column_names:
-        x, y = a.column(name), b.column(name)
-        if pa.types.is_floating(x.type) and x.null_count == y.null_count == 0:
-            if x.to_numpy().view(np.uint64).tolist() != y.to_numpy().view(np.uint64).tolist():
-                return False
-        elif x.to_pylist() != y.to_pylist():
-            return False
-    return True
 
 
 def _free_port() -> int:

@@ -24,7 +24,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import coopmanip
-from cli_in_process import BUG, cli
+from helpers import BUG, cli
 from coopmanip.controllers.cooperative import Measurement
 from coopmanip.controllers.design import inertia_along_task, lpv_pole_floor
 from coopmanip.experiments.build import build_controller, build_design

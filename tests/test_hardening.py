@@ -34,10 +34,9 @@ from pathlib import Path
 from typing import Annotated, Union
 
 import numpy as np
-import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from cli_in_process import BUG, cli
+from helpers import cli, one_error_line, same_bits
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from pydantic import BaseModel
@@ -69,13 +68,6 @@ def console(argv, **kw) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "coopmanip.cli", *map(str, argv)], capture_output=True, text=True,
                           env=_env(), timeout=300, check=False, **kw)
 
-
-def one_error_line(err: str) -> str:
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, lines
-    assert lines[0].startswith("coopmanip: error: "), lines[0]
-    assert "Traceback" not in err and BUG not in lines[0], lines[0]
-    return lines[0]
 
 
 def _sets(overrides) -> list[str]:
@@ -308,19 +300,6 @@ def test_the_console_script_exits_2_with_one_line(tmp_path, argv, words):
 # --- campaigns under faults ---------------------------------------------------------------------------
 
 
-def _bitwise_equal(a: pa.Table, b: pa.Table) -> bool:
-    """The same columns holding the same bits (NaN payloads and signed zeros included)."""
-    if a.column_names != b.column_names or a.num_rows != b.num_rows:
-        return False
-    for name in a.column_names:
-        x, y = a.column(name), b.column(name)
-        if pa.types.is_floating(x.type) and x.null_count == y.null_count == 0:
-            if x.to_numpy().view(np.uint64).tolist() != y.to_numpy().view(np.uint64).tolist():
-                return False
-        elif x.to_pylist() != y.to_pylist():
-            return False
-    return True
-
 
 @pytest.mark.slow
 def test_a_campaign_survives_the_loss_of_its_only_worker(tmp_path):
@@ -350,7 +329,7 @@ def test_a_campaign_survives_the_loss_of_its_only_worker(tmp_path):
         (second,) = client.run(os.getpid).values()
     assert second != first  # the only worker was lost and replaced while chunks were left
     assert killed.computed == tuple(range(6)) and reported[-1] == 12
-    assert _bitwise_equal(pq.read_table(killed.results), pq.read_table(undisturbed.results))
+    assert same_bits(pq.read_table(killed.results), pq.read_table(undisturbed.results))
 
 
 def _free_port() -> int:
@@ -427,7 +406,7 @@ def test_a_lost_scheduler_keeps_the_finished_chunks_and_the_same_command_resumes
     undisturbed = tmp_path / "undisturbed"
     code, _, err = cli([*campaign_of, "--scheduler", "inline", "--out", undisturbed])
     assert code == 0, err
-    assert _bitwise_equal(pq.read_table(out / "results.parquet"), pq.read_table(undisturbed / "results.parquet"))
+    assert same_bits(pq.read_table(out / "results.parquet"), pq.read_table(undisturbed / "results.parquet"))
 
 
 # --- runs killed while they write -------------------------------------------------------------------

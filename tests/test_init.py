@@ -3,28 +3,17 @@ in one line, exit 2, nothing written."""
 
 from __future__ import annotations
 
-import importlib.metadata
 import json
 from pathlib import Path
 
 import pytest
 
 import coopmanip
-from cli_in_process import BUG, cli
+from helpers import BUG, cli, robots_dir
 from coopmanip.experiments.scenario import load_scenario
 
 UR5E = Path(coopmanip.__file__).parent / "robots" / "ur5e.urdf"
 
-
-def _robots_dir() -> Path:
-    try:
-        dist = importlib.metadata.distribution("example-robot-data")
-    except importlib.metadata.PackageNotFoundError:
-        pytest.skip("example-robot-data is not installed (pip install -e '.[test]')")
-    folder = Path(dist.locate_file("cmeel.prefix/share/example-robot-data/robots"))
-    if not folder.is_dir():
-        pytest.skip(f"example-robot-data installs no robots folder at {folder}")
-    return folder
 
 
 def _init_and_run(tmp_path, urdf: Path, tip: str, *extra):
@@ -54,7 +43,7 @@ def test_init_for_the_bundled_ur5e_runs_the_first_time(tmp_path):
 @pytest.mark.parametrize("file, tip, arms", [("ur_description/urdf/ur5_robot.urdf", "tool0", "2"),
                                              ("ur_description/urdf/ur10_robot.urdf", "tool0", "3")])
 def test_init_for_stock_universal_robots_runs_the_first_time(tmp_path, file, tip, arms):
-    scenario = _init_and_run(tmp_path, _robots_dir() / file, tip, "--arms", arms)
+    scenario = _init_and_run(tmp_path, robots_dir() / file, tip, "--arms", arms)
     assert len(scenario.system.arms) == int(arms)
 
 

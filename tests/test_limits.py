@@ -9,7 +9,6 @@ the summary's fractions, first times and excursions are recomputed from the reco
 from __future__ import annotations
 
 import dataclasses
-import importlib.metadata
 import json
 import re
 from pathlib import Path
@@ -19,7 +18,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cli_in_process import BUG, cli
+from helpers import BUG, cli, robots_dir
 from coopmanip.experiments import build as build_module
 from coopmanip.experiments.build import build_design, build_experiment, build_task, nominal_system, plant_system
 from coopmanip.experiments.run import limit_summary, run_experiment
@@ -305,17 +304,10 @@ def test_no_start_within_the_limits_is_refused_on_one_line(tmp_path):
     assert BUG not in err and not out.exists()
 
 
-def _robots_dir() -> Path:
-    try:
-        dist = importlib.metadata.distribution("example-robot-data")
-    except importlib.metadata.PackageNotFoundError:
-        pytest.skip("example-robot-data is not installed (pip install -e '.[test]')")
-    return Path(dist.locate_file("cmeel.prefix/share/example-robot-data/robots"))
-
 
 @pytest.mark.parametrize("robot, tip", [("ur5", "tool0"), ("ur10", "ee_link")])
 def test_a_stock_ur_arm_without_q_home_runs(tmp_path, robot, tip):
-    urdf = _robots_dir() / f"ur_description/urdf/{robot}_robot.urdf"
+    urdf = robots_dir() / f"ur_description/urdf/{robot}_robot.urdf"
     path = _scenario_file(tmp_path, str(urdf), f'tip_frame = "{tip}"')
     out = tmp_path / "run"
     code, _, err = cli(["run", path, "--set", "simulation.duration=0.1", "--out", out, "--no-figures", "--quiet"])

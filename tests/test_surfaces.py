@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from cli_in_process import BUG, cli
+from helpers import BUG, cli, one_error_line
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
@@ -56,13 +56,6 @@ pytestmark = pytest.mark.usefixtures("module_synthesis_cache")
 def _sets(overrides) -> list[str]:
     return [a for o in overrides for a in ("--set", o)]
 
-
-def one_error_line(err: str) -> str:
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, lines
-    assert lines[0].startswith("coopmanip: error: "), lines[0]
-    assert "Traceback" not in err and BUG not in lines[0] and "unexpected" not in lines[0], lines[0]
-    return lines[0]
 
 
 def refused(argv, tmp: Path, *words: str) -> str:

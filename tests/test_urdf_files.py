@@ -12,13 +12,13 @@
 
 from __future__ import annotations
 
-import importlib.metadata
 import os
 import re
 from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import robots_dir
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -451,16 +451,6 @@ def test_a_removed_element_is_refused_or_harmless(element, k):
 # ---------------------------------------------------------------- stock third-party URDFs
 
 
-def _robots_dir() -> Path:
-    try:
-        dist = importlib.metadata.distribution("example-robot-data")
-    except importlib.metadata.PackageNotFoundError:
-        pytest.skip("example-robot-data is not installed (pip install -e '.[test]')")
-    folder = Path(dist.locate_file("cmeel.prefix/share/example-robot-data/robots"))
-    if not folder.is_dir():
-        pytest.skip(f"example-robot-data installs no robots folder at {folder}")
-    return folder
-
 
 #: (file, tip frame, number of joints of the chain, what the file has that the tests claim)
 STOCK = [
@@ -477,7 +467,7 @@ STOCK = [
 def test_stock_urdfs_load_as_they_come_and_agree_with_pinocchio(name, tip, n, has):
     """The arm from the file unchanged equals Pinocchio's ``buildModelFromUrdf`` of it (every joint off the chain
     at its neutral value, continuous joints at (cos θ, sin θ)): tip pose and mass matrix, at random angles."""
-    path = _robots_dir() / name
+    path = robots_dir() / name
     text = path.read_text(encoding="utf-8")
     for feature in has:
         assert feature in text, feature
@@ -504,7 +494,7 @@ def test_stock_urdfs_load_as_they_come_and_agree_with_pinocchio(name, tip, n, ha
 
 def test_a_stock_urdf_in_a_scenario_needs_no_joints(tmp_path):
     """UR5 of example-robot-data with its transmissions, gazebo tags and package:// meshes, joints left out."""
-    path = _robots_dir() / "ur_description/urdf/ur5_robot.urdf"
+    path = robots_dir() / "ur_description/urdf/ur5_robot.urdf"
     scenario = load_scenario(_scenario(tmp_path, str(path), 'tip_frame = "tool0"'))
     arm = scenario.system.arms[0]
     assert arm.joints == ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
