@@ -6,7 +6,7 @@ friction's fastest rate against the reduced inertia along the task. Oracles: RK4
 polynomial (the limit), the plant's own accelerations differentiated numerically (the rate ``λ``,
 a second formulation: the KKT solve of ``constrained_dynamics`` against the eigenvalue problem),
 and self-convergence: halving the step from the chosen one leaves the paper's indexes unchanged
-to 0.05 % (the brief's accuracy; measured: < 1e-5 % planar and spatial).
+to 0.05 % (the plant's stated accuracy; measured: < 1e-5 % planar and spatial).
 """
 
 from __future__ import annotations
