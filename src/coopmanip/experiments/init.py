@@ -3,9 +3,9 @@
 The arms stand on a circle facing its centre, where they hold the object at face centres (a box,
 or a bar by its ends with two arms), tip z into the object. The circle's radius and the object's
 height are tried as fractions of the arm's reach (the largest tip distance from the root over
-sampled configurations), and for each the start configuration ``q_home`` is the inverse
-kinematics' solution from a few seeds with the largest smallest arm-Jacobian singular value;
-the project's own task-path check (:func:`coopmanip.experiments.build.check_task_path`) then
+sampled configurations), and for each the start configuration ``q_home`` of every arm is the one
+the build chooses when it is not given (:func:`coopmanip.experiments.build.choose_q_home`: within
+the joint limits, the best-conditioned branch along the task); the project's own task-path check (:func:`coopmanip.experiments.build.check_task_path`) then
 decides, and the candidate whose path keeps the largest smallest singular value is written. The
 controller is game-theory H∞ sized by ``error_poles`` (:data:`DEFAULT_ERROR_POLES`), the
 disturbance the effort-scaled one. :func:`write_init` writes the file atomically.
@@ -43,12 +43,12 @@ _DURATION = 5.0
 
 @dataclass(frozen=True)
 class InitChoice:
-    """The geometry chosen: base-circle radius and object height (m), q_home (deg), the path's smallest
-    arm-Jacobian singular value, the reach (m) and how many candidates were tried."""
+    """The geometry chosen: base-circle radius and object height (m), each arm's q_home (deg), the path's
+    smallest arm-Jacobian singular value, the reach (m) and how many candidates were tried."""
 
     radius: float
     height: float
-    q_home: tuple[float, ...]
+    q_home: tuple[tuple[float, ...], ...]
     min_sigma: float
     reach: float
     tried: int
@@ -88,13 +88,10 @@ def _toml_list(values, fmt="{:.6g}") -> str:
     return "[" + ", ".join(fmt.format(0.0 if abs(float(v)) < 1e-9 else float(v)) for v in values) + "]"
 
 
-def _wrapped(deg) -> np.ndarray:
-    """Angles (deg) in (−180, 180]."""
-    return 180.0 - np.mod(180.0 - np.asarray(deg, dtype=float), 360.0)
-
-
-def _text(urdf: str, tip: str, arms: int, obj: str, radius: float, height: float, q_home, choice=None) -> str:
-    """The scenario file (TOML with comments) for this geometry."""
+def _text(urdf: str, tip: str, arms: int, obj: str, radius: float, height: float, q_homes=None,
+          choice=None) -> str:
+    """The scenario file (TOML with comments) for this geometry; each arm's ``q_home`` (deg) from ``q_homes``
+    (left out: the build chooses it)."""
     mass, size, half = _OBJECTS[obj]
     cx = radius
     lines = [
@@ -109,8 +106,9 @@ def _text(urdf: str, tip: str, arms: int, obj: str, radius: float, height: float
             f"# Written by `coopmanip init`: {arms} arms on a circle of radius {radius:.3f} m facing its centre,",
             f"# the {obj} {height:.3f} m above the bases; radius and height tried as fractions of the arm's reach",
             f"# ({choice.reach:.3f} m) and checked along the task (smallest arm-Jacobian singular value",
-            f"# {choice.min_sigma:.3f}, {choice.tried} candidates tried). q_home: the inverse kinematics at the start",
-            "# from a few seeds, the best conditioned. Every value below may be edited.",
+            f"# {choice.min_sigma:.3f}, {choice.tried} candidates tried). q_home: the start the build chooses when it",
+            "# is left out (within the joint limits, the best-conditioned branch along the task). Every value below",
+            "# may be edited.",
         ]
     lines += ["[system]", "underactuated = false      # every joint actuated; true: joint 1 of arm 1 passive", ""]
     for i in range(arms):
@@ -121,7 +119,8 @@ def _text(urdf: str, tip: str, arms: int, obj: str, radius: float, height: float
             f"urdf = {_quoted(urdf)}",
             f'tip_frame = "{tip}"',
             f"base = {_toml_list(base)}      # x, y, z (m), roll, pitch, yaw (deg): facing the object",
-            f"q_home = {_toml_list(q_home, '{:.4f}')}      # deg, the start configuration (IK seed)",
+            *([] if q_homes is None else
+              [f"q_home = {_toml_list(q_homes[i], '{:.4f}')}      # deg, the start configuration (IK seed)"]),
             "",
         ]
     grasps = []
@@ -178,32 +177,6 @@ def _quoted(s: str) -> str:
     return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
-def _best_q_home(nominal, x_start) -> tuple[np.ndarray, float] | None:
-    """The start configuration (rad, one arm's; the arms are placed alike) from a few seeds, the one
-    whose smallest arm-Jacobian singular value (over the arms) is largest; ``None`` if none reaches."""
-    from coopmanip.model.interface import KinematicsError
-    from coopmanip.model.system import joint_state
-
-    n_arm = nominal.arms[0].n
-    rng = np.random.default_rng(1)
-    seeds = [np.zeros(n_arm), np.radians([0, -90, 90, -90, -90, 0]), np.radians([0, -60, 120, -150, -90, 0])]
-    seeds += list(rng.uniform(-math.pi, math.pi, (5, n_arm)))
-    best = None
-    for seed in seeds:
-        try:
-            q, _ = joint_state(nominal, x_start, np.zeros(nominal.n), q_near=np.tile(seed, nominal.m))
-        except (KinematicsError, np.linalg.LinAlgError, ValueError):
-            continue
-        qs = np.split(np.asarray(q, float), nominal.m)
-        if not all(np.allclose(qi, qs[0], atol=1e-6) for qi in qs):
-            continue  # the arms on different branches: not the symmetric start written
-        sigma = min(float(np.linalg.svd(a.terms(qi, np.zeros(a.n), nominal.gravity).J, compute_uv=False)[-1])
-                    for a, qi in zip(nominal.arms, qs))
-        if best is None or sigma > best[1]:
-            best = (qs[0], sigma)
-    return best
-
-
 def init_scenario(urdf, tip: str, *, arms: int = 2, obj: str = "box",
                   written_as: str | None = None) -> tuple[str, InitChoice]:
     """``(TOML text, choice)`` of a working scenario for the robot ``urdf`` (tip ``tip``), the file named
@@ -235,17 +208,10 @@ def init_scenario(urdf, tip: str, *, arms: int = 2, obj: str = "box",
                 radius, height = radius_f * reach + _OBJECTS[obj][2], height_f * reach
                 try:
                     trial = scratch / f"trial{tried}.toml"
-                    trial.write_text(_text(urdf_text, tip, arms, obj, radius, height, [0.0] * 6))
+                    trial.write_text(_text(urdf_text, tip, arms, obj, radius, height))
                     scenario = load_scenario(trial)
-                    nominal = nominal_system(scenario)
-                    start = np.asarray(build_task(scenario).reference(0.0)[0], float)
-                    found = _best_q_home(nominal, start)
-                    if found is None:
-                        continue
-                    q_home = _wrapped(np.degrees(found[0]))
-                    trial.write_text(_text(urdf_text, tip, arms, obj, radius, height, q_home))
-                    scenario = load_scenario(trial)
-                    nominal, task = nominal_system(scenario), build_task(scenario)
+                    nominal, task = nominal_system(scenario), build_task(scenario)  # the build chooses each start
+                    q_homes = tuple(tuple(float(v) for v in np.degrees(a.q_home)) for a in nominal.arms)
                     check = check_task_path(nominal, task, duration=task.duration, min_sigma=scenario.task.min_sigma,
                                             pitch_margin=math.radians(scenario.task.pitch_margin),
                                             cache_dir=scratch / "cache")
@@ -253,7 +219,7 @@ def init_scenario(urdf, tip: str, *, arms: int = 2, obj: str = "box",
                     continue
                 sigma = float(min(check.min_sigma))
                 if best is None or sigma > best[3]:
-                    best = (radius, height, tuple(float(v) for v in q_home), sigma)
+                    best = (radius, height, q_homes, sigma)
     if best is None:
         raise ScenarioError(f"--urdf: no placement of {arms} arms around a {obj} reaches the default task with "
                             f"margin ({tried} tried, reach {reach:.3f} m); check --tip (the grasp frame) or write "
