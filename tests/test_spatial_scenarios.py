@@ -26,7 +26,6 @@ from coopmanip.experiments.build import (  # noqa: E402
     TaskPathError,
     build_experiment,
     check_task_path,
-    joint_efforts,
     nominal_system,
 )
 from coopmanip.experiments.registry import list_scenarios  # noqa: E402
@@ -105,6 +104,13 @@ def test_spatial_defaults_gravity_friction_and_disturbance():
     assert isinstance(sc.system.arms[0].q_home, list) and len(sc.system.arms[0].joints) == 6
     resolved = sc.resolved()
     assert resolved["system"]["gravity"] == [0.0, 0.0, -9.81] and resolved["plant"]["viscous"] == SPATIAL_VISCOUS
+
+
+def joint_efforts(urdf: str, joints) -> np.ndarray:
+    """Each named joint's ``<limit effort>`` (N m) read from the URDF text itself: an oracle independent of the
+    limits the arm takes from Pinocchio (the ``<robot>``'s joints, not its ``<transmission>`` references)."""
+    limits = {j.get("name"): j.find("limit") for j in ET.fromstring(urdf).findall("joint")}
+    return np.array([float(limits[n].get("effort", 0.0)) if limits.get(n) is not None else 0.0 for n in joints])
 
 
 def test_build_applies_the_parameter_error_to_the_urdf_text_and_scales_the_disturbance():

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -61,7 +60,6 @@ __all__ = [
     "build_disturbance",
     "urdf_text",
     "effort_disturbance",
-    "joint_efforts",
     "EFFORT_FRACTION",
     "build_controller",
     "build_compensation",
@@ -499,14 +497,6 @@ _EFFORT_FREQUENCY = (4 * math.pi, 5 * math.pi, 6 * math.pi)
 _EFFORT_WIDTH = 8.0
 
 
-def joint_efforts(urdf: str, joints) -> np.ndarray:
-    """Each named joint's ``<limit effort>`` (N m) from URDF text (0 where absent; the ``<robot>``'s joints,
-    not the joint references of its ``<transmission>`` elements)."""
-    root = ET.fromstring(urdf)
-    limits = {j.get("name"): j.find("limit") for j in root.findall("joint")}
-    return np.array([float(limits[n].get("effort", 0.0)) if limits.get(n) is not None else 0.0 for n in joints])
-
-
 def effort_disturbance(efforts, *, arms: int, center: float, scale: float = 1.0) -> WindowedSineDisturbance:
     """Windowed sines scaled to the robot (the form of paper §6's τ_d, module constants):
 
@@ -528,9 +518,9 @@ def build_disturbance(scenario: Scenario, system: CooperativeSystem):
     if d.kind == "effort":
         efforts = []
         for i, arm in enumerate(system.arms):
-            e = joint_efforts(arm.urdf, arm.joints)
-            if not np.all(e > 0):
-                j = int(np.flatnonzero(~(e > 0))[0])
+            e = np.asarray(arm.effort_limit, dtype=float)  # the drives' limits, as the plant saturates them
+            if not np.all(np.isfinite(e)):
+                j = int(np.flatnonzero(~np.isfinite(e))[0])
                 raise ScenarioError(
                     f"disturbance.kind: 'effort' scales by each joint's URDF <limit effort>, and joint "
                     f"{arm.joints[j]!r} of system.arms[{i}] has none; add it to the URDF or use kind = 'none'"
