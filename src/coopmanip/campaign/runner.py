@@ -85,6 +85,7 @@ from coopmanip.campaign.uncertainty import (
     UncertaintySpec,
     Uniform,
     apply,
+    clipped,
     columns,
     draw,
     fault_values,
@@ -1061,8 +1062,7 @@ _QUOTE = 60
 def _quoted(value: str) -> str:
     """A user's text as an error line quotes it: as typed if printable (else its ``repr``), cut to :data:`_QUOTE`
     characters (the line stays one short line)."""
-    text = value if value.isprintable() and value.strip() == value and value else repr(value)
-    return text if len(text) <= _QUOTE else text[: _QUOTE - 1] + "…"
+    return clipped(value if value.isprintable() and value.strip() == value and value else repr(value), _QUOTE)
 
 
 def scheduler_address(scheduler: str) -> tuple[str, int] | None:

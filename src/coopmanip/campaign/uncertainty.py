@@ -64,6 +64,7 @@ from coopmanip.model.system import CooperativeSystem, RigidObject
 from coopmanip.plant import WindowedSineDisturbance
 
 __all__ = [
+    "clipped",
     "UncertaintyError",
     "Uniform",
     "Normal",
@@ -378,14 +379,18 @@ def _format_errors(err: ValidationError, source: str) -> list[str]:
 MAX_LINE = 300
 
 
-def _short(value: Any, limit: int = 60) -> str:
-    """``repr`` of a user's value, cut to ``limit`` characters."""
-    text = repr(value)
+def clipped(text: str, limit: int) -> str:
+    """``text`` cut to ``limit`` characters, its end marked by "…" (a user's value in an error line)."""
     return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
+def _short(value: Any, limit: int = 60) -> str:
+    """``repr`` of a user's value, cut to ``limit`` characters."""
+    return clipped(repr(value), limit)
+
+
 def _cut(line: str) -> str:
-    return line if len(line) <= MAX_LINE else line[: MAX_LINE - 1] + "…"
+    return clipped(line, MAX_LINE)
 
 
 def parse_uncertainty(data: Mapping[str, Any] | None, *, source: str = "uncertainty",
