@@ -382,9 +382,11 @@ def _inertial_problem(link: str, inertial: ET.Element | None) -> str | None:
     return None
 
 
-def _chain(parsed: ParsedUrdf, tip_frame: str, joints: tuple[str, ...] = ()) -> tuple[int, list[int]]:
-    """The tip frame's id and the joint ids from the root to it in Pinocchio's model of the whole URDF, checked
-    (:func:`_check_chain`) against ``joints`` (empty: the chain's own)."""
+def _chain(parsed: ParsedUrdf, tip_frame: str, joints: tuple[str, ...] = (),
+           locked: tuple[tuple[str, float], ...] = ()) -> tuple[int, list[int], dict[int, np.ndarray]]:
+    """The tip frame's id, the ids of the joints that move from the root to it (root first) in Pinocchio's model
+    of the whole URDF, and the locked joints' coordinates (:func:`_locked_coordinates`); the moving joints checked
+    (:func:`_check_chain`) against ``joints`` (empty: the chain's own, less the locked ones)."""
     pin = _pinocchio()
     full = parsed.model
     tip = _tip_frame(pin, full, tip_frame)
@@ -392,16 +394,103 @@ def _chain(parsed: ParsedUrdf, tip_frame: str, joints: tuple[str, ...] = ()) -> 
     if not chain:
         raise UrdfError(f"tip_frame: {tip_frame!r} is fixed to the URDF root (no moving joint between them); "
                         "give the frame at the arm's end")
-    _check_chain(parsed, tip_frame, tuple(joints), chain)
-    return tip, chain
+    fixed = _locked_coordinates(parsed, tip_frame, locked, chain)
+    for name in joints:
+        if isinstance(name, str) and full.existJointName(name) and full.getJointId(name) in fixed:
+            raise UrdfError(f"locked.{name}: the joint is also named in joints; a locked joint does not move: "
+                            "remove it from joints or from locked")
+    moving = [j for j in chain if j not in fixed]
+    if not moving:
+        raise UrdfError(f"locked: every moving joint of the chain to {tip_frame!r} is locked "
+                        f"({[full.names[j] for j in chain]}); leave at least one joint free")
+    _check_chain(parsed, tip_frame, tuple(joints), moving)
+    return tip, moving, fixed
 
 
-def chain_joints(parsed: ParsedUrdf, tip_frame: str, joints=()) -> tuple[str, ...]:
-    """The moving joints from the URDF root to ``tip_frame``, root first (fixed joints are frames), with the
-    chain's refusals of :class:`UrdfArm` (joint kinds, mimic joints, inertials, limits; ``joints``, when
-    given, must be exactly those)."""
-    _, chain = _chain(parsed, tip_frame, tuple(joints))
+def chain_joints(parsed: ParsedUrdf, tip_frame: str, joints=(), locked=()) -> tuple[str, ...]:
+    """The moving joints from the URDF root to ``tip_frame``, root first (fixed joints are frames, ``locked``
+    joints too: :class:`UrdfArm`), with the chain's refusals of :class:`UrdfArm` (joint kinds, mimic joints,
+    inertials, limits, locks; ``joints``, when given, must be exactly those)."""
+    _, chain, _ = _chain(parsed, tip_frame, tuple(joints), _locked_pairs(locked))
     return tuple(parsed.model.names[j] for j in chain)
+
+
+#: The joint models a lock accepts: revolute (value in degrees), continuous (degrees) and prismatic (metres).
+_LOCKABLE = _REVOLUTE + tuple(_CONTINUOUS) + ("JointModelPX", "JointModelPY", "JointModelPZ",
+                                              "JointModelPrismaticUnaligned")
+
+
+def _locked_pairs(locked) -> tuple[tuple[str, float], ...]:
+    """``locked`` (a mapping or ``(name, value)`` pairs) as pairs in the order given; refused naming the field:
+    a name that is not a string, a name given twice, a value that is not a finite number."""
+    if locked is None:
+        return ()
+    items = list(locked.items()) if hasattr(locked, "items") else list(locked)
+    pairs, seen = [], set()
+    for item in items:
+        if not (isinstance(item, tuple | list) and len(item) == 2 and isinstance(item[0], str) and item[0]):
+            raise UrdfError(f"locked: expected joint names and their values (a table name = value), got {item!r}")
+        name, value = item
+        if name in seen:
+            raise UrdfError(f"locked.{name}: given twice; lock each joint once")
+        seen.add(name)
+        if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+            raise UrdfError(f"locked.{name}: expected a number (deg for a revolute joint, m for a prismatic one), "
+                            f"got {value!r}")
+        if not np.isfinite(value):
+            raise UrdfError(f"locked.{name}: {value!r} is not a finite number; give the joint's angle (deg) or, "
+                            "for a prismatic joint, its position (m)")
+        pairs.append((name, float(value)))
+    return tuple(pairs)
+
+
+def _locked_coordinates(parsed: ParsedUrdf, tip_frame: str, locked: tuple[tuple[str, float], ...],
+                        chain: list[int]) -> dict[int, np.ndarray]:
+    """The joint id → Pinocchio coordinates of each locked joint (a revolute joint's angle from degrees, a
+    continuous joint's (cos, sin), a prismatic joint's position in metres), refused naming ``locked.NAME``:
+    a name that is not a moving joint of the URDF (the movable ones listed), a joint off the chain from the
+    root to ``tip_frame``, a mimic joint, a joint of another kind, a value outside the joint's limits."""
+    pin = _pinocchio()
+    full = parsed.model
+    chain_names = [full.names[j] for j in chain]
+    elements = parsed.joints()
+    out: dict[int, np.ndarray] = {}
+    for name, value in locked:
+        if not full.existJointName(name):
+            movable = list(full.names[1:])
+            shown = movable if len(movable) <= 30 else movable[:30] + [f"… {len(movable) - 30} more"]
+            if full.existFrame(name, pin.FrameType.FIXED_JOINT):
+                why = "a fixed joint already"
+            else:
+                near = difflib.get_close_matches(name, movable, 3)
+                why = "not a joint of the URDF" + (f" (did you mean {' or '.join(map(repr, near))}?)" if near else "")
+            raise UrdfError(f"locked.{name}: {why}; its movable joints are {shown}")
+        j = int(full.getJointId(name))
+        if j not in chain:
+            raise UrdfError(f"locked.{name}: not on the chain from the URDF root to tip_frame {tip_frame!r} (joints "
+                            f"off it are held at zero); that chain has joints {chain_names}")
+        element = elements.get(name)
+        mimic = element.find("mimic") if element is not None else None
+        if mimic is not None:
+            raise UrdfError(f"locked.{name}: a mimic joint (it follows {mimic.get('joint')!r}) cannot be locked on "
+                            "its own; remove its <mimic>, or lock the joint it follows")
+        jm = full.joints[j]
+        kind = jm.shortname()
+        if kind not in _LOCKABLE:
+            raise UrdfError(f"locked.{name}: the joint is {_JOINT_KIND.get(kind, kind)}; only revolute, continuous "
+                            "and prismatic joints can be locked")
+        revolute = _JOINT_KIND.get(kind) != "prismatic"
+        q = np.radians(value) if revolute else value
+        if kind in _CONTINUOUS:
+            out[j] = np.array([np.cos(q), np.sin(q)])
+            continue
+        lower, upper = full.lowerPositionLimit[jm.idx_q], full.upperPositionLimit[jm.idx_q]
+        if not lower - 1e-9 <= q <= upper + 1e-9:  # (1e-9: a limit given in degrees, rounded)
+            unit, show = ("°", np.degrees) if revolute else (" m", float)
+            raise UrdfError(f"locked.{name}: {value:g}{unit} is outside the joint's limits "
+                            f"[{show(lower):.6g}{unit}, {show(upper):.6g}{unit}]; give a value within them")
+        out[j] = np.array([q])
+    return out
 
 
 @dataclass
@@ -422,6 +511,7 @@ class _Workspace:
     nle: np.ndarray | None = None
     g: np.ndarray | None = None
     solver: object = None  # the arm's TipSolver, made on first use
+    locked: tuple = ()  # (name, rad or m) of each locked joint, root first
 
 
 def _as_floats(values, name: str, n: int | None = None, *, default=None) -> tuple[float, ...]:
@@ -444,7 +534,8 @@ class UrdfArm:
     grasp fixes: a link (its frame first where a joint has the same name) or a joint.
     ``joints``: the names of the revolute or continuous joints on the chain from the URDF
     root to ``tip_frame``, root first; every moving joint of that chain (fixed joints are
-    frames), and by default (empty) exactly those; joints off the chain are locked at zero.
+    frames) that is not ``locked``, and by default (empty) exactly those; joints off the chain
+    are locked at zero.
     A continuous joint is one angle without position limits. ``base``: the pose of the URDF root in the world,
     ``(x, y, z, roll, pitch, yaw)`` (m, rad). Per joint, in the order of ``joints``:
     ``passive`` flags, ``viscous`` (N m s) and ``coulomb`` (N m) friction
@@ -453,6 +544,13 @@ class UrdfArm:
     inverse kinematics when no previous solution is given (default zeros), and so picks
     the branch; ``ik_min_sigma`` is the refusal threshold on the tip Jacobian's smallest
     singular value (:data:`coopmanip.model.interface.IK_MIN_SIGMA`).
+
+    ``locked``: joints of the chain held fixed, ``{name: value}`` (a mapping or pairs) in **degrees** for a
+    revolute or continuous joint and **metres** for a prismatic one, within the joint's position limits. The
+    arm is the chain that remains (Pinocchio's ``buildReducedModel`` with the locked joints at those values,
+    as if the URDF declared each ``fixed`` with its origin moved by the value along its axis): ``joints`` and
+    every per-joint value (``passive``, friction, ``deadzone``, ``q_home``, limits) are those of the joints
+    that still move. Kept root first (:attr:`locked_coordinates`: the values in radians and metres).
 
     Evaluations run in a Pinocchio model and data held by the value (like Pinocchio's
     Data: a scratch area), so one arm value must not be evaluated from two threads at once.
@@ -469,6 +567,7 @@ class UrdfArm:
     deadzone: tuple[float, ...] = ()
     q_home: tuple[float, ...] = ()
     ik_min_sigma: float = IK_MIN_SIGMA
+    locked: tuple[tuple[str, float], ...] = ()
     _ws: _Workspace = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -478,7 +577,10 @@ class UrdfArm:
             raise UrdfError(f"joints: expected joint names, got {self.joints}")
         set_("joints", joints)
         set_("base", _as_floats(self.base, "base", 6))
+        given = dict(_locked_pairs(self.locked))
+        set_("locked", tuple(given.items()))
         ws = _build_workspace(self)
+        set_("locked", tuple((name, given[name]) for name, _ in ws.locked))  # root first
         set_("joints", tuple(ws.model.names[1:]))  # the chain's (the names given, or by default)
         n = len(self.joints)
         passive = tuple(bool(p) for p in np.ravel(self.passive)) if np.size(self.passive) else (False,) * n
@@ -527,6 +629,11 @@ class UrdfArm:
     @property
     def n_twist(self) -> int:
         return 6
+
+    @property
+    def locked_coordinates(self) -> dict[str, float]:
+        """Each locked joint's value, root first: radians (revolute, continuous) or metres (prismatic)."""
+        return dict(self._ws.locked)
 
     # -- the URDF's <limit> values, per joint in the order of ``joints`` (SPEC §8) --
 
@@ -879,23 +986,32 @@ def _one_angle(model):
 
 
 def _build_workspace(arm: UrdfArm) -> _Workspace:
-    """Parse the URDF, check the chain against ``tip_frame`` and ``joints``, lock the rest, place the base."""
+    """Parse the URDF, check the chain against ``tip_frame``, ``joints`` and ``locked``, lock the locked joints
+    at their values and the joints off the chain at zero (Pinocchio's ``buildReducedModel``), place the base."""
     pin = _pinocchio()
     parsed = parse_urdf(arm.urdf)
     full = parsed.model
-    tip, chain = _chain(parsed, arm.tip_frame, arm.joints)
+    tip, chain, fixed = _chain(parsed, arm.tip_frame, arm.joints, arm.locked)
     lock = [j for j in range(1, full.njoints) if j not in chain]
-    model = pin.buildReducedModel(full, lock, pin.neutral(full)) if lock else full.copy()
+    reference = pin.neutral(full)
+    for j, coordinates in fixed.items():
+        reference[full.idx_qs[j]: full.idx_qs[j] + full.nqs[j]] = coordinates
+    model = pin.buildReducedModel(full, lock, reference) if lock else full.copy()
     model = _one_angle(model)
+    si = {j: float(np.arctan2(c[1], c[0])) if c.size == 2 else float(c[0]) for j, c in fixed.items()}
     base = pin.SE3(rotation_rpy(arm.base[3:]), np.asarray(arm.base[:3]))
     for j in range(1, model.njoints):
         if model.parents[j] == 0:
             model.jointPlacements[j] = base * model.jointPlacements[j]
     model.gravity = pin.Motion(np.zeros(6))
     data = model.createData()
-    frame = model.getFrameId(full.frames[tip].name, full.frames[tip].type)
+    name, kind = full.frames[tip].name, full.frames[tip].type
+    if not model.existFrame(name, kind):  # the frame of a joint now locked: a fixed joint's frame
+        kind = pin.FrameType.FIXED_JOINT
+    frame = model.getFrameId(name, kind)
     tip = data.oMf[frame]  # views into Pinocchio's data, valid for its lifetime
-    return _Workspace(model, data, frame, np.zeros(3), None, tip.rotation, tip.translation, data.M, data.nle, data.g)
+    return _Workspace(model, data, frame, np.zeros(3), None, tip.rotation, tip.translation, data.M, data.nle, data.g,
+                      locked=tuple((full.names[j], si[j]) for j in sorted(si)))
 
 
 def _scaled(text: str, factor: float) -> str:
@@ -944,4 +1060,5 @@ def arm_record(arm: UrdfArm) -> dict:
         "coulomb_friction": list(arm.coulomb),
         "coulomb_velocity": arm.coulomb_velocity,
         "q_home": np.degrees(arm.q_home).tolist(),  # deg, the scenario's unit: the start's branch
+        "locked": arm.locked_coordinates,  # rad (revolute, continuous) or m (prismatic), root first
     }
