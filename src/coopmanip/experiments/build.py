@@ -249,7 +249,7 @@ def _start_key(scenario: Scenario, i: int, text: str) -> str:
 
     parts = scenario.model_dump_json(include={"task", "simulation"}) + repr(scenario.duration)
     a = scenario.system.arms[i]
-    body = "\0".join([parts, text, str(a.tip_frame), repr(a.joints), repr(a.base), repr(i),
+    body = "\0".join([parts, text, str(a.tip_frame), repr(a.joints), repr(a.locked), repr(a.base), repr(i),
                        scenario.system.object.model_dump_json()])
     return hashlib.sha256(body.encode()).hexdigest()
 
@@ -314,7 +314,7 @@ def _spatial_system(scenario: Scenario) -> CooperativeSystem:
         try:
             arm = UrdfArm(text, a.tip_frame, tuple(a.joints), base=_pose_si(a.base),
                           passive=tuple(mask[start: start + n]),
-                          q_home=tuple(np.radians(a.q_home)) if a.q_home is not None else ())
+                          q_home=tuple(np.radians(a.q_home)) if a.q_home is not None else (), locked=a.locked)
         except UrdfError as err:
             raise ScenarioError(f"{field}.{str(err).splitlines()[0]}") from None
         if a.q_home is None and arm.n == 6 and len(o.grasps) == len(spec.arms):

@@ -377,10 +377,10 @@ BUNDLED_ARMS: dict[str, tuple[str, tuple[str, ...], tuple[float, ...]]] = {
     "ur5e": (UR5E_TIP, UR5E_JOINTS, tuple(math.degrees(a) for a in UR5E_HOME)),
 }
 _PLANAR_ARM_KEYS = ("lengths", "masses", "com", "inertias")
-_URDF_ARM_KEYS = ("tip_frame", "joints", "q_home")
+_URDF_ARM_KEYS = ("tip_frame", "joints", "q_home", "locked")
 
 
-def _urdf_chain(urdf: str, tip_frame: str, joints=()) -> tuple[str, ...]:
+def _urdf_chain(urdf: str, tip_frame: str, joints=(), locked=None) -> tuple[str, ...]:
     """The moving joints from the root of a bundled robot's or a file's URDF to ``tip_frame``, root first
     (:func:`coopmanip.model.urdf.chain_joints`, ``joints`` checked against them when given); the file's
     refusals as a ``ValueError`` naming the field."""
@@ -389,7 +389,7 @@ def _urdf_chain(urdf: str, tip_frame: str, joints=()) -> tuple[str, ...]:
 
     try:
         text = bundled_urdf(urdf) if urdf in BUNDLED_ARMS else read_urdf(urdf)
-        return chain_joints(parse_urdf(text), tip_frame, joints or ())
+        return chain_joints(parse_urdf(text), tip_frame, joints or (), locked)
     except UrdfError as err:
         raise ValueError(str(err).splitlines()[0]) from None
 
@@ -404,7 +404,10 @@ class ArmSpec(_Spec):
     root first; by default every moving joint of that chain), ``base = [x, y, z m, roll, pitch, yaw deg]`` (the URDF root in the world),
     ``q_home`` (deg; the inverse kinematics' seed, which picks the branch; within the URDF's
     position limits; left out, the build chooses it: :func:`coopmanip.experiments.build.choose_q_home`).
-    A bundled robot supplies ``tip_frame``, ``joints`` and ``q_home``. Both: ``passive`` flags, one per joint.
+    ``locked = { name = value }``: joints of that chain held fixed (deg; m for a prismatic joint), the arm the
+    chain that remains (:class:`coopmanip.model.urdf.UrdfArm`); ``joints``, ``q_home`` and ``passive`` then
+    name the joints that move. A bundled robot supplies ``tip_frame``, ``joints`` and ``q_home``. Both:
+    ``passive`` flags, one per joint.
     """
 
     urdf: str | None = Field(None, min_length=1)
@@ -412,6 +415,7 @@ class ArmSpec(_Spec):
     joints: list[str] | None = None
     base: list[float] | None = None
     q_home: list[float] | None = None
+    locked: dict[str, float] | None = None
     lengths: list[Annotated[float, Field(gt=0)]] | None = None
     masses: list[Annotated[float, Field(ge=0)]] | None = None
     com: list[float] | None = None
@@ -459,12 +463,12 @@ class ArmSpec(_Spec):
             if self.tip_frame is None:
                 raise ValueError("tip_frame: required for an arm from a URDF file (the frame whose origin is the "
                                  "grasp point)")
-            _set(self, joints=list(_urdf_chain(self.urdf, self.tip_frame, self.joints)))  # the file read and checked
+            _set(self, joints=list(_urdf_chain(self.urdf, self.tip_frame, self.joints, self.locked)))  # read, checked
         else:
             tip, joints, home = bundled
-            same_chain = self.tip_frame in (None, tip) and self.joints in (None, list(joints))
-            if not same_chain:  # another tip or other joints: the bundled URDF's chain, checked
-                joints = _urdf_chain(self.urdf, self.tip_frame or tip, self.joints)
+            same_chain = self.tip_frame in (None, tip) and self.joints in (None, list(joints)) and not self.locked
+            if not same_chain:  # another tip, other joints or locks: the bundled URDF's chain, checked
+                joints = _urdf_chain(self.urdf, self.tip_frame or tip, self.joints, self.locked)
             _set(self, tip_frame=self.tip_frame or tip, joints=list(joints),
                  q_home=self.q_home if self.q_home is not None or not same_chain else list(home))
         n = len(self.joints)

@@ -262,7 +262,8 @@ class SpatialFrame:
 
 class ArmChain:
     """Forward kinematics of one model.json arm from URDF, by Pinocchio (the URDF text, the base
-    placement, the named joints and the tip frame; nothing from coopmanip's arm model)."""
+    placement, the named joints, the locked joints' values and the tip frame; nothing from coopmanip's
+    arm model)."""
 
     def __init__(self, arm: Mapping):
         import pinocchio as pin
@@ -271,6 +272,17 @@ class ArmChain:
         self.model = pin.buildModelFromXML(arm["urdf"])
         self.data = self.model.createData()
         self.joint_ids = [self.model.getJointId(name) for name in arm["joints"]]
+        self.neutral = pin.neutral(self.model)  # the locked joints at their values (rad or m), the others at zero
+        locked = arm.get("locked") or {}
+        if not isinstance(locked, Mapping):
+            raise ValueError(f"model: locked joints must be a table of joint name: value (rad or m), got {locked!r}")
+        for name, value in locked.items():
+            if not self.model.existJointName(name):
+                raise ValueError(f"model: locked joint {name!r} is not in the arm's URDF")
+            if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(value):
+                raise ValueError(f"model: locked joint {name!r} has the value {value!r}, not a finite number")
+            jm = self.model.joints[self.model.getJointId(name)]
+            self.neutral[jm.idx_q: jm.idx_q + jm.nq] = (np.cos(value), np.sin(value)) if jm.nq == 2 else value
         if not self.model.existFrame(arm["tip_frame"]):
             raise ValueError(f"model: tip frame {arm['tip_frame']!r} is not in the arm's URDF")
         self.tip = self.model.getFrameId(arm["tip_frame"])
@@ -288,7 +300,7 @@ class ArmChain:
     def points(self, q) -> np.ndarray:
         """Base, joint origins and tip in the world, (n + 2, 3)."""
         pin = self._pin
-        full = pin.neutral(self.model)
+        full = self.neutral.copy()
         for jid, value in zip(self.joint_ids, np.asarray(q, dtype=float)):
             full[self.model.idx_qs[jid]] = value
         pin.forwardKinematics(self.model, self.data, full)

@@ -292,7 +292,10 @@ def _spatial_arms(M: Mapping, x_o: np.ndarray, q: np.ndarray, notes: list[str],
                 chain = ArmChain(arm)
         except (ValueError, RuntimeError) as err:
             first = (str(err).strip().splitlines() or ["cannot read it"])[-1]
-            if "tip frame" in first:  # ArmChain's own refusal
+            if "locked joint" in first:  # ArmChain's own refusals
+                raise _bad_model(f"plant.arms[{i}].locked", "joint names of the arm's URDF and finite values (rad or m)",
+                                 arm.get("locked")) from None
+            if "tip frame" in first:
                 raise _bad_model(f"plant.arms[{i}].tip_frame", "a frame of the arm's URDF", arm["tip_frame"]) from None
             raise _bad_model(f"plant.arms[{i}].urdf", f"a URDF Pinocchio reads ({first[:120]})") from None
         if min(chain.joint_ids, default=0) <= 0 or max(chain.joint_ids) >= chain.model.njoints:
