@@ -9,7 +9,8 @@
 * A Panda with one joint locked is a six-joint arm the spatial path runs: a short ``coopmanip run``
   whose ``model.json`` records the lock (rad) and whose arms ``coopmanip view`` draws at it.
 * Bad locks through the command line: one line naming ``system.arms[1].locked.NAME``, exit 2, nothing
-  written.
+  written; ``coopmanip init --lock JOINT=DEG`` writes the lock into every arm (its scenario for a joint
+  locked at 0 is the one for the URDF with that joint fixed), and refuses a bad lock naming ``--lock``.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from scipy.spatial.transform import Rotation
 
 pytest.importorskip("pinocchio")
 
+from coopmanip.experiments.scenario import load_scenario  # noqa: E402
 from coopmanip.model.chain_pack import pack_arm  # noqa: E402
 from coopmanip.model.rigid_body import arm_terms, chain_work, forward_kinematics  # noqa: E402
 from coopmanip.model.urdf import UrdfArm, UrdfError, arm_record  # noqa: E402
@@ -328,3 +330,55 @@ def test_a_planar_arm_takes_no_lock(tmp_path):
     code, _, err = cli(["run", path, "--out", tmp_path / "out", "-q"])
     assert code == 2 and f"{path}: system.arms[0].locked: only for an arm from URDF" in one_error_line(err)
     assert not (tmp_path / "out").exists()
+
+
+# ---------------------------------------------------------------- coopmanip init --lock
+
+
+def _ur5e_with_a_turning_flange(tmp_path: Path) -> Path:
+    """The bundled UR5e with its fixed ``flange`` joint (wrist 3 → tool0) made revolute: seven joints to tool0."""
+    from coopmanip.robots import bundled_urdf
+
+    fixed = '<joint name="flange" type="fixed">'
+    text = bundled_urdf("ur5e")
+    assert text.count(fixed) == 1
+    text = text.replace(fixed, '<joint name="flange" type="revolute"><axis xyz="0 0 1"/>'
+                               '<limit lower="-3.14" upper="3.14" effort="10" velocity="3"/>')
+    path = tmp_path / "ur7.urdf"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+@pytest.mark.slow
+def test_init_with_a_lock_writes_it_and_equals_init_of_the_arm_with_that_joint_fixed(tmp_path):
+    """``coopmanip init --lock flange=0`` on the seven-joint UR5e: every arm's table records the lock, and the
+    scenario is the one init writes for the bundled UR5e (the same joint fixed at 0): geometry and q_home."""
+    from coopmanip.experiments.init import init_scenario
+    from coopmanip.robots import bundled_urdf
+
+    urdf, out = _ur5e_with_a_turning_flange(tmp_path), tmp_path / "mine.toml"
+    code, stdout, err = cli(["init", "--urdf", urdf, "--tip", "tool0", "--lock", "flange=0", "--out", out])
+    assert code == 0 and f"wrote {out}" in stdout, err
+    scenario = load_scenario(out)
+    for arm in scenario.system.arms:
+        assert arm.locked == {"flange": 0.0} and len(arm.joints) == 6 and "flange" not in arm.joints
+    reference = tmp_path / "ur5e.urdf"
+    reference.write_text(bundled_urdf("ur5e"), encoding="utf-8")
+    expected, _ = init_scenario(reference, "tool0", written_as="ur5e.urdf")
+    ours = out.read_text(encoding="utf-8").replace("ur7", "ur5e")  # the file's name, in name, description, urdf
+    assert [ln for ln in ours.splitlines() if not ln.startswith("locked = ")] == expected.splitlines()
+
+
+@pytest.mark.parametrize("lock, expected", [
+    ("nope=0", "--lock nope: not a joint of the URDF"),
+    ("flange=200", "--lock flange: 200° is outside the joint's limits [-179.909°, 179.909°]"),
+    ("flange", "init: argument --lock: expected JOINT=VALUE"),
+    ("flange=nan", "init: argument --lock: expected JOINT=VALUE"),
+])
+def test_init_refuses_a_bad_lock_in_one_line_writing_nothing(tmp_path, lock, expected):
+    urdf = _ur5e_with_a_turning_flange(tmp_path)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    code, stdout, err = cli(["init", "--urdf", urdf, "--tip", "tool0", "--lock", lock, "--out", tmp_path / "s.toml"])
+    assert code == 2 and not stdout
+    assert one_error_line(err).startswith(f"coopmanip: error: {expected}"), err
+    assert sorted(p.name for p in tmp_path.iterdir()) == before

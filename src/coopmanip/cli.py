@@ -195,7 +195,8 @@ def _cmd_synthesize(args) -> int:
 def _cmd_init(args) -> int:
     from coopmanip.experiments.init import write_init
 
-    choice = write_init(args.urdf, args.tip, args.out, arms=args.arms, obj=args.object, force=args.force)
+    choice = write_init(args.urdf, args.tip, args.out, arms=args.arms, obj=args.object, force=args.force,
+                        locked=dict(args.lock))
     print(f"wrote {args.out}: {args.arms} arms on a circle of radius {choice.radius:.3f} m, the {args.object} "
           f"{choice.height:.3f} m up; smallest arm-Jacobian singular value along the task {choice.min_sigma:.3f}; "
           f"run it with `coopmanip run {args.out} --out DIR`")
@@ -322,6 +323,18 @@ def _positive_number(text: str) -> float:
     return value
 
 
+def _lock(text: str) -> tuple[str, float]:
+    """``--lock NAME=VALUE``: a joint name and a finite number (deg; m for a prismatic joint)."""
+    name, sep, value = text.partition("=")
+    try:
+        number = float(value) if sep and name.strip() else math.nan
+    except ValueError:
+        number = math.nan
+    if not math.isfinite(number):
+        raise argparse.ArgumentTypeError(f"expected JOINT=VALUE (deg; m for a prismatic joint), got {text!r}")
+    return name.strip(), number
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="coopmanip", description=_DESCRIPTION, epilog=_EPILOG,
                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -428,7 +441,11 @@ def build_parser() -> argparse.ArgumentParser:
             "distance and height tried from the arm's reach with the task-path check, q_home by inverse "
             "kinematics, game-theory control sized by error_poles and the effort-scaled disturbance.")
     p.add_argument("--urdf", required=True, metavar="FILE", help="the robot's URDF file")
-    p.add_argument("--tip", required=True, metavar="FRAME", help="the grasp frame (six joints from the root)")
+    p.add_argument("--tip", required=True, metavar="FRAME",
+                   help="the grasp frame (six joints from the root, less those --lock holds)")
+    p.add_argument("--lock", type=_lock, action="append", default=[], metavar="JOINT=DEG",
+                   help="hold a joint of the chain fixed at this angle (deg; m for a prismatic joint), e.g. a "
+                        "seven-joint arm's panda_joint3=0; repeat for several; every arm gets the lock")
     p.add_argument("--arms", type=int, default=2, metavar="N", help="arms around the object (2 to 4; default 2)")
     p.add_argument("--object", choices=("box", "bar"), default="box", help="the object held (default box)")
     p.add_argument("--out", required=True, metavar="FILE", help="the scenario file to write")

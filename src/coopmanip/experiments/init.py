@@ -54,7 +54,14 @@ class InitChoice:
     tried: int
 
 
-def _chain(urdf: Path, tip: str):
+def _lock_error(err) -> ScenarioError:
+    """A refusal of the lock (``locked.NAME: …``, ``locked: …``) as the option's: ``--lock NAME: …``."""
+    text = str(err).splitlines()[0]
+    return ScenarioError("--lock " + text.removeprefix("locked.") if text.startswith("locked.") else
+                         "--lock" + text.removeprefix("locked"))
+
+
+def _chain(urdf: Path, tip: str, locked: dict[str, float]):
     from coopmanip.model.urdf import UrdfArm, UrdfError, chain_joints, parse_urdf, read_urdf
 
     try:
@@ -65,15 +72,17 @@ def _chain(urdf: Path, tip: str):
     except UrdfError as err:
         raise ScenarioError(f"--urdf: {str(err).splitlines()[0]}") from None
     try:
-        joints = chain_joints(parsed, tip)
+        joints = chain_joints(parsed, tip, (), locked)
     except UrdfError as err:
+        if str(err).startswith("locked"):
+            raise _lock_error(err) from None
         raise ScenarioError(f"--tip: {str(err).splitlines()[0]}") from None
     if len(joints) != 6:
         raise ScenarioError(f"--tip: {len(joints)} moving joints from the URDF root to {tip!r} "
                             f"({', '.join(joints)}); a spatial cooperative system needs six: name a frame six "
-                            f"revolute joints from the root")
+                            f"revolute joints from the root, or hold the extra ones with --lock JOINT=DEG")
     try:
-        return UrdfArm(text, tip, tuple(joints)), joints
+        return UrdfArm(text, tip, tuple(joints), locked=locked), joints
     except UrdfError as err:
         raise ScenarioError(f"--urdf: {str(err).splitlines()[0]}") from None
 
@@ -89,7 +98,7 @@ def _toml_list(values, fmt="{:.6g}") -> str:
 
 
 def _text(urdf: str, tip: str, arms: int, obj: str, radius: float, height: float, q_homes=None,
-          choice=None) -> str:
+          choice=None, locked=None) -> str:
     """The scenario file (TOML with comments) for this geometry; each arm's ``q_home`` (deg) from ``q_homes``
     (left out: the build chooses it)."""
     mass, size, half = _OBJECTS[obj]
@@ -118,6 +127,9 @@ def _text(urdf: str, tip: str, arms: int, obj: str, radius: float, height: float
             "[[system.arms]]",
             f"urdf = {_quoted(urdf)}",
             f'tip_frame = "{tip}"',
+            *([] if not locked else
+              ["locked = { " + ", ".join(f"{_quoted(k)} = {v!r}" for k, v in locked.items())
+               + " }      # joints held fixed (deg; m for a prismatic joint)"]),
             f"base = {_toml_list(base)}      # x, y, z (m), roll, pitch, yaw (deg): facing the object",
             *([] if q_homes is None else
               [f"q_home = {_toml_list(q_homes[i], '{:.4f}')}      # deg, the start configuration (IK seed)"]),
@@ -177,11 +189,12 @@ def _quoted(s: str) -> str:
     return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
-def init_scenario(urdf, tip: str, *, arms: int = 2, obj: str = "box",
-                  written_as: str | None = None) -> tuple[str, InitChoice]:
-    """``(TOML text, choice)`` of a working scenario for the robot ``urdf`` (tip ``tip``), the file named
-    ``written_as`` in it (default its absolute path); raises :class:`ScenarioError` (one line naming the
-    option) for input it cannot serve."""
+def init_scenario(urdf, tip: str, *, arms: int = 2, obj: str = "box", written_as: str | None = None,
+                  locked: dict[str, float] | None = None) -> tuple[str, InitChoice]:
+    """``(TOML text, choice)`` of a working scenario for the robot ``urdf`` (tip ``tip``, the joints ``locked``
+    held fixed in every arm: :class:`coopmanip.model.urdf.UrdfArm`), the file named ``written_as`` in it
+    (default its absolute path); raises :class:`ScenarioError` (one line naming the option) for input it
+    cannot serve."""
     from coopmanip.experiments.build import TaskPathError, build_task, check_task_path, nominal_system
     from coopmanip.experiments.scenario import load_scenario
     from coopmanip.model.interface import KinematicsError
@@ -196,7 +209,8 @@ def init_scenario(urdf, tip: str, *, arms: int = 2, obj: str = "box",
     path = Path(urdf).expanduser()
     if not path.is_file():
         raise ScenarioError(f"--urdf: no such file {str(urdf)!r}; give the path of the robot's URDF")
-    arm, _ = _chain(path, tip)
+    locked = dict(locked or {})
+    arm, _ = _chain(path, tip, locked)
     reach = _reach(arm)
     urdf_text = str(path.resolve())
     best, tried = None, 0
@@ -208,7 +222,7 @@ def init_scenario(urdf, tip: str, *, arms: int = 2, obj: str = "box",
                 radius, height = radius_f * reach + _OBJECTS[obj][2], height_f * reach
                 try:
                     trial = scratch / f"trial{tried}.toml"
-                    trial.write_text(_text(urdf_text, tip, arms, obj, radius, height))
+                    trial.write_text(_text(urdf_text, tip, arms, obj, radius, height, locked=locked))
                     scenario = load_scenario(trial)
                     nominal, task = nominal_system(scenario), build_task(scenario)  # the build chooses each start
                     q_homes = tuple(tuple(float(v) for v in np.degrees(a.q_home)) for a in nominal.arms)
@@ -226,7 +240,7 @@ def init_scenario(urdf, tip: str, *, arms: int = 2, obj: str = "box",
                             f"the scenario by hand")
     choice = InitChoice(best[0], best[1], best[2], best[3], reach, tried)
     named = urdf_text if written_as is None else written_as
-    return _text(named, tip, arms, obj, choice.radius, choice.height, choice.q_home, choice), choice
+    return _text(named, tip, arms, obj, choice.radius, choice.height, choice.q_home, choice, locked), choice
 
 
 def _check_out(out: Path, force: bool) -> None:
@@ -241,7 +255,8 @@ def _check_out(out: Path, force: bool) -> None:
         raise ScenarioError(f"--out: the folder {str(parent)!r} is not writable; give another path")
 
 
-def write_init(urdf, tip: str, out, *, arms: int = 2, obj: str = "box", force: bool = False) -> InitChoice:
+def write_init(urdf, tip: str, out, *, arms: int = 2, obj: str = "box", force: bool = False,
+               locked: dict[str, float] | None = None) -> InitChoice:
     """Write :func:`init_scenario`'s file to ``out`` atomically (refused before any work if ``out`` exists
     without ``force`` or cannot be written)."""
     from coopmanip.files import atomic_file
@@ -252,7 +267,7 @@ def write_init(urdf, tip: str, out, *, arms: int = 2, obj: str = "box", force: b
     absolute = Path(urdf).expanduser().resolve()
     relative = os.path.relpath(absolute, out.parent.resolve())
     written_as = str(absolute) if relative.startswith("..") else relative
-    text, choice = init_scenario(urdf, tip, arms=arms, obj=obj, written_as=written_as)
+    text, choice = init_scenario(urdf, tip, arms=arms, obj=obj, written_as=written_as, locked=locked)
     try:
         with atomic_file(out) as tmp:
             tmp.write_text(text, encoding="utf-8")
