@@ -329,7 +329,7 @@ def _spatial_system(scenario: Scenario) -> CooperativeSystem:
             raise ScenarioError(
                 f"{field}.joints: {arm.n} joints ({', '.join(arm.joints)}); a spatial cooperative system needs arms "
                 "of exactly six joints (paper eq. 1: each arm Jacobian square with the object's 6 DOF); name six "
-                "revolute joints from the URDF root to tip_frame"
+                "revolute joints from the URDF root to tip_frame, or hold the extra ones with locked = { joint = deg }"
             )
         arms.append(arm)
         start += n

@@ -39,6 +39,13 @@ element, where it cannot give a sound model:
 
 A continuous joint (Pinocchio's unbounded revolute, coordinates (cos, sin)) becomes a revolute
 joint without position limits: one angle, as in scenarios, ``model.json`` and trajectories.
+
+Locked joints (SPEC §9, ``UrdfArm(..., locked={name: value})``, degrees or, for a prismatic joint,
+metres) are held at their values by Pinocchio's ``buildReducedModel``, with the joints off the chain
+(at zero): the arm is the chain that remains. Refused naming ``locked.NAME``: a name that is not a
+moving joint of the URDF, a joint off the chain to the tip, a mimic joint, a joint neither revolute,
+continuous nor prismatic, a value outside the joint's limits or not finite, a locked joint also named
+in ``joints``; locking the whole chain names ``locked``.
 """
 
 from __future__ import annotations
