@@ -258,6 +258,8 @@ def test_a_panda_pair_with_a_locked_joint_runs_and_model_json_records_the_lock(t
     compiled kernels): ``model.json`` records the lock in radians for the plant and the nominal model, and the
     view's forward kinematics of those records (Pinocchio, the URDF text, the lock) puts each tip where the arm
     has it."""
+    from test_spatial_scenarios import check_spatial_run_directory
+
     from coopmanip.io.animation import ArmChain
 
     out = tmp_path / "run"
@@ -277,6 +279,9 @@ def test_a_panda_pair_with_a_locked_joint_runs_and_model_json_records_the_lock(t
                       locked={"panda_joint3": 10.0})
         q_i = q[-1, 6 * i: 6 * i + 6]
         np.testing.assert_allclose(ArmChain(record).points(q_i)[-1], arm.tip_pose(q_i)[:3, 3], rtol=0, atol=1e-12)
+    # the directory checked with numpy, json and Pinocchio alone, the lock read from model.json: the tips are
+    # at the grasps (the tolerance of that check's own test; a lock ignored would put them centimetres off)
+    assert check_spatial_run_directory(out)["closure"] < 1e-10
 
 
 #: (the second arm's lines, its tip frame, what the one line says after ``system.arms[1].``)

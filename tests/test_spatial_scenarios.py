@@ -189,10 +189,13 @@ def _rpy(r, p, y) -> np.ndarray:
 
 
 def _tip_in_world(pin, arm: dict, q) -> np.ndarray:
-    """T_base · FK of the URDF text at the named joints (every other joint at zero) → tip frame, 4×4."""
+    """T_base · FK of the URDF text at the named joints (the locked ones at their values, every other joint at
+    zero) → tip frame, 4×4."""
     model = pin.buildModelFromXML(arm["urdf"])
     data = model.createData()
     full = pin.neutral(model)
+    for name, value in arm.get("locked", {}).items():  # (rad or m; revolute and prismatic joints here)
+        full[model.idx_qs[model.getJointId(name)]] = value
     for name, value in zip(arm["joints"], q):
         full[model.idx_qs[model.getJointId(name)]] = value
     pin.framesForwardKinematics(model, data, full)
