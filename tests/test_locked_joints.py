@@ -284,6 +284,25 @@ def test_a_panda_pair_with_a_locked_joint_runs_and_model_json_records_the_lock(t
     assert check_spatial_run_directory(out)["closure"] < 1e-10
 
 
+def test_the_chosen_start_follows_the_lock(tmp_path):
+    """The build's automatic start (no q_home) is remembered per arm; the lock's value is part of what it is
+    remembered by: the same scenario with joint 3 locked at 10° and then at 25° starts each arm with its tip on
+    its grasp at the task's start pose."""
+    from coopmanip.experiments.build import nominal_system
+    from coopmanip.model.objects import rotation_rpy
+
+    path = _scenario(tmp_path)
+    for degrees in (10.0, 25.0):
+        lock = f"{{panda_joint3 = {degrees}}}"
+        scenario = load_scenario(path, [f"system.arms[0].locked={lock}", f"system.arms[1].locked={lock}"])
+        system = nominal_system(scenario)
+        for arm, grasp in zip(system.arms, scenario.system.object.grasps):
+            assert arm.locked == (("panda_joint3", degrees),)
+            tip = arm.tip_pose(arm.q_home)  # the box at (0.55, 0, 0.40) unrotated: the grasp in the world
+            np.testing.assert_allclose(tip[:3, 3], np.add((0.55, 0.0, 0.40), grasp[:3]), atol=1e-9)
+            np.testing.assert_allclose(tip[:3, :3], rotation_rpy(np.radians(grasp[3:])), atol=1e-9)
+
+
 #: (the second arm's lines, its tip frame, what the one line says after ``system.arms[1].``)
 BAD = [
     ("locked = { panda_joint9 = 0.0 }", "panda_link8",
