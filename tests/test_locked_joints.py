@@ -138,6 +138,18 @@ def test_two_locks_and_the_tip_on_a_locked_joint(panda):
     assert_same_arm(locked, oracle)
 
 
+def test_a_tip_frame_on_the_locked_joint_itself_and_a_pickled_arm(panda):
+    """``tip_frame`` naming the locked joint (its frame becomes a fixed joint's, as in the oracle); a locked arm
+    pickled (campaign workers) and unpickled is the same arm."""
+    import pickle
+
+    locked = UrdfArm(panda, "panda_joint7", locked={"panda_joint7": 40.0})
+    assert_same_arm(locked, UrdfArm(fixed_at(panda, "panda_joint7", 40.0), "panda_joint7"))
+    copy = pickle.loads(pickle.dumps(locked))
+    assert copy == locked and copy.locked_coordinates == locked.locked_coordinates
+    assert_same_arm(copy, locked)
+
+
 #: base → j1 (z) → l1 → slide (prismatic, unaligned) → l2 → spin (continuous, unaligned) → l3 → j2 (y) → l4
 #: → j3 (x) → tool.
 _LINK = ('<link name="{}"><inertial><origin xyz="0.05 0.01 0.1" rpy="0.1 0 0"/><mass value="{}"/><inertia ixx="0.02" '
