@@ -40,7 +40,7 @@ from coopmanip.controllers.faults import ControllerSwitch, recovery_controller
 from coopmanip.experiments.scenario import BUNDLED_ARMS, Scenario, ScenarioError
 from coopmanip.experiments.synthesis import SynthesisRecord, synthesize
 from coopmanip.model.arm import Arm, KinematicsError
-from coopmanip.model.objects import SpatialObject
+from coopmanip.model.objects import PITCH_MARGIN, SpatialObject, pitch_limit
 from coopmanip.model.system import CooperativeSystem, RigidObject, SystemError_, joint_state
 from coopmanip.model.uarm2 import uarm2_system
 from coopmanip.plant import ActuatorFault, Plant, PlantStep, WindowedSineDisturbance, task_poses
@@ -417,7 +417,7 @@ def _pose_text(x) -> str:
 
 
 def check_task_path(system: CooperativeSystem, task: Task, *, duration: float, min_sigma: float,
-                    pitch_margin: float = math.radians(10.0), cache_dir: Path | None = None) -> PathCheck:
+                    pitch_margin: float = PITCH_MARGIN, cache_dir: Path | None = None) -> PathCheck:
     """Check every pose of the desired path over ``[0, duration]`` (one every 5 ms; the build
     checks the whole task, however short the run).
 
@@ -461,7 +461,7 @@ def _check_poses(system: CooperativeSystem, task: Task, times: np.ndarray, poses
     where = np.zeros(system.m)
     q = None
     for t, x in zip(times, poses):
-        if system.n == 6 and abs(x[4]) > np.pi / 2 - pitch_margin:
+        if system.n == 6 and abs(x[4]) > pitch_limit(pitch_margin):
             raise TaskPathError(
                 f"task path at t = {t:.3f} s, object pose {_pose_text(x)}: pitch within "
                 f"{np.degrees(pitch_margin):.0f}° of ±90°, where the Euler-rate map E(φ) is singular (SPEC §5); "

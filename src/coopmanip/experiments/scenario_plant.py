@@ -14,6 +14,7 @@ from coopmanip.experiments.scenario_friction import (
     DEFAULT_VISCOUS,
 )
 from coopmanip.experiments.scenario_values import PerJoint, _Spec
+from coopmanip.model.interface import DEFAULT_COULOMB_VELOCITY
 
 
 class PlantSpec(_Spec):
@@ -30,7 +31,7 @@ class PlantSpec(_Spec):
     coulomb: PerJoint = DEFAULT_COULOMB
     passive_viscous: float | None = Field(None, ge=0)
     passive_coulomb: float | None = Field(None, ge=0)
-    coulomb_velocity: float = Field(0.01, gt=0)
+    coulomb_velocity: float = Field(DEFAULT_COULOMB_VELOCITY, gt=0)
     deadzone: PerJoint = 0.0
     mass_scale: float = Field(1.1, gt=0, le=10)
     inertia_scale: float = Field(1.1, gt=0, le=10)
@@ -71,5 +72,5 @@ class CompensationSpec(_Spec):
     enabled: bool = True
     coulomb: PerJoint = DEFAULT_COMPENSATION_COULOMB
     viscous: PerJoint = DEFAULT_COMPENSATION_VISCOUS
-    coulomb_velocity: float = Field(0.01, gt=0)
+    coulomb_velocity: float = Field(DEFAULT_COULOMB_VELOCITY, gt=0)
     velocity: Literal["desired", "measured"] = "desired"

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import copy
+import math
 from typing import Any
 
 from pydantic import Field, field_validator, model_validator
@@ -15,6 +16,8 @@ from coopmanip.experiments.scenario_system import SystemSpec
 from coopmanip.experiments.scenario_task import FaultSpec, SimulationSpec, TaskSpec
 from coopmanip.experiments.scenario_values import _Spec, _set
 from coopmanip.files import plain_name
+from coopmanip.model.objects import pitch_limit
+from coopmanip.model.system import controllable_squeeze, position_controllable
 from coopmanip.presets import PAPER_TASK_END, PAPER_TASK_START
 
 def _spatial(data: Any) -> bool:
@@ -123,14 +126,13 @@ class Scenario(_Spec):
                              "arms have none, use 'paper' or 'none'")
         n_p = sum(self.system.passive_mask)
         m = len(self.system.joints_per_arm)
-        if n_q - n_p < n:
+        if not position_controllable(n, n_q - n_p):
             raise ValueError(
                 f"system.passive: {n_p} passive joints leave {n_q - n_p} active for an object with {n} DOF; position "
                 f"control needs at least {n} active joints (paper §2.3): make fewer joints passive"
             )
         if self.squeeze.enabled:
-            n_squeeze = n * (m - 1)
-            n_e = n_squeeze if n_p == 0 else (max(n_squeeze - n_p, 0) if n_q - n_p > n else 0)
+            n_e = controllable_squeeze(n, m, n_q - n_p, n_p)
             if n_e == 0:
                 raise ValueError(
                     f"squeeze.enabled: no squeeze component can be controlled (n_e = 0 with {n_q - n_p} active "
@@ -182,10 +184,10 @@ class Scenario(_Spec):
                              f"actuated joint")
         mask[j] = True
         n_q, n_p, m = len(mask), sum(mask), len(per_arm)
-        if n_q - n_p < n:
+        if not position_controllable(n, n_q - n_p):
             raise ValueError(f"faults[0]: after it only {n_q - n_p} joints are active for an object with {n} DOF; "
                              f"position control needs at least {n} (paper §2.3)")
-        if self.squeeze.enabled and f.switch and not (n_q - n_p > n and n * (m - 1) - n_p > 0):
+        if self.squeeze.enabled and f.switch and controllable_squeeze(n, m, n_q - n_p, n_p) == 0:
             raise ValueError(f"faults[0]: after it no squeeze component can be controlled (n_e = 0 with {n_q - n_p} "
                              f"active joints); set squeeze.enabled = false or faults[0].switch = false")
 
@@ -220,10 +222,10 @@ class Scenario(_Spec):
         elif len(t.waypoints[0]) != n:
             raise ValueError(f"task.waypoints: expected poses of {n} numbers ({what}), got {len(t.waypoints[0])}")
         if n == 6:
-            limit = 90.0 - t.pitch_margin
+            limit = 90.0 - t.pitch_margin  # the message's; the rule is the model's, in radians
             names = ["x_start", "x_end"] if t.waypoints is None else [f"waypoints[{i}]" for i in range(len(t.poses()))]
             for name, pose in zip(names, t.poses()):
-                if abs(pose[4]) > limit:
+                if abs(math.radians(pose[4])) > pitch_limit(math.radians(t.pitch_margin)):
                     raise ValueError(
                         f"task.{name}: pitch {pose[4]:g}° is within {t.pitch_margin:g}° of ±90°, where the "
                         f"Euler-rate map E(φ) is singular (SPEC §5); keep |pitch| ≤ {limit:g}° (or turn the object "

@@ -10,8 +10,9 @@ from pydantic import Field, model_validator
 
 from coopmanip.experiments.scenario_values import Inertia, Pose, _Spec, _set
 from coopmanip.model.interface import SystemError_
-from coopmanip.model.objects import check_grasp_points, check_rigid_body_inertia
-from coopmanip.model.system import DEFAULT_GRAVITY
+from coopmanip.model.objects import box_inertia, check_grasp_points, check_rigid_body_inertia
+from coopmanip.model.system import DEFAULT_GRAVITY, check_arm_joints, check_elbows, check_grasp_count
+from coopmanip.model.uarm2 import UARM2_JOINTS_PER_ARM, UNDERACTUATED_JOINT
 from coopmanip.model.ur5e import UR5E_HOME, UR5E_JOINTS, UR5E_TIP
 
 #: Bundled robots: what an arm table with ``urdf = NAME`` takes by default (tip frame, joint names
@@ -180,9 +181,7 @@ class ObjectSpec(_Spec):
     def inertia_tensor(self) -> tuple[tuple[float, ...], ...]:
         """The 3×3 inertia about the COM (kg m², object axes) of a spatial object."""
         if self.size is not None:
-            a, b, c = self.size
-            d = (b * b + c * c, a * a + c * c, a * a + b * b)
-            return tuple(tuple(self.mass / 12.0 * d[i] if i == j else 0.0 for j in range(3)) for i in range(3))
+            return tuple(tuple(float(v) for v in row) for row in box_inertia(self.mass, self.size))
         if isinstance(self.inertia, float):
             return tuple(tuple(self.inertia if i == j else 0.0 for j in range(3)) for i in range(3))
         return self.inertia
@@ -221,15 +220,20 @@ class SystemSpec(_Spec):
                                  f"{'from URDF' if kinds[0] else 'planar'}, arms[{i}] is not")
             if self.object is None:
                 raise ValueError("object: explicit arms need a [system.object] table")
-            if len(self.object.grasps) != len(self.arms):
-                raise ValueError(f"object: {len(self.object.grasps)} grasps for {len(self.arms)} arms; one per arm")
             if self.elbows is not None and self.spatial:
                 raise ValueError("elbows: only for planar arms; the branch of an arm from URDF is set by its q_home")
-            if self.elbows is not None and len(self.elbows) != len(self.arms):
-                raise ValueError(f"elbows: {len(self.elbows)} values for {len(self.arms)} arms; one per arm")
+            try:  # the cooperative system's rules (coopmanip.model.system)
+                if not self.spatial:  # (arms from URDF: their chain is checked by the build, naming joints)
+                    for i, arm in enumerate(self.arms):
+                        check_arm_joints(i, arm.n_joints, self.n)
+                check_grasp_count(len(self.object.grasps), len(self.arms))
+                if self.elbows is not None:
+                    check_elbows(self.elbows, len(self.arms))
+            except SystemError_ as err:
+                raise ValueError(str(err)) from None
             self._object_matches()
         gravity = tuple(DEFAULT_GRAVITY[self.n]) if self.gravity is None else tuple(self.gravity)
-        if len(gravity) != self.n // 3 + 1:
+        if len(gravity) != len(DEFAULT_GRAVITY[self.n]):
             what = "[g_x, g_y] in the plane" if self.n == 3 else "[g_x, g_y, g_z] for arms from URDF"
             raise ValueError(f"gravity: expected {what} (m/s²), got {len(gravity)} numbers")
         _set(self, gravity=list(gravity))
@@ -267,7 +271,7 @@ class SystemSpec(_Spec):
 
     @property
     def joints_per_arm(self) -> list[int]:
-        return [3, 3] if self.arms is None else [a.n_joints for a in self.arms]
+        return list(UARM2_JOINTS_PER_ARM) if self.arms is None else [a.n_joints for a in self.arms]
 
     @property
     def n_q(self) -> int:
@@ -279,6 +283,6 @@ class SystemSpec(_Spec):
         mask: list[bool] = []
         for i, n in enumerate(self.joints_per_arm):
             own = self.arms[i].passive if self.arms is not None and self.arms[i].passive else [False] * n
-            mask += [bool(own[j]) or [i + 1, j + 1] in self.passive or (self.underactuated and i == j == 0)
-                     for j in range(n)]
+            mask += [bool(own[j]) or [i + 1, j + 1] in self.passive
+                     or (self.underactuated and (i, j) == UNDERACTUATED_JOINT) for j in range(n)]
         return mask

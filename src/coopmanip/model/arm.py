@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from coopmanip.model.interface import ArmTerms, KinematicsError, friction_law
+from coopmanip.model.interface import DEFAULT_COULOMB_VELOCITY, ArmTerms, KinematicsError, friction_law
 
 __all__ = [
     "Arm",
@@ -70,7 +70,7 @@ class Arm:
     passive: tuple[bool, ...] = ()
     viscous: tuple[float, ...] = ()
     coulomb: tuple[float, ...] = ()
-    coulomb_velocity: float = 0.01
+    coulomb_velocity: float = DEFAULT_COULOMB_VELOCITY
     deadzone: tuple[float, ...] = ()
     H: np.ndarray = field(init=False, repr=False, compare=False)
 

@@ -99,7 +99,7 @@ class PlantWork(NamedTuple):
 
 def plant_model(system) -> PlantModel:
     """The :class:`PlantModel` of a spatial system of six-joint URDF arms (``has_spatial_chain``)."""
-    from coopmanip.model.objects import PITCH_MARGIN
+    from coopmanip.model.objects import PITCH_MARGIN, pitch_limit
 
     obj, arms = system.obj, system.arms
     return PlantModel(
@@ -113,7 +113,7 @@ def plant_model(system) -> PlantModel:
         coulomb=np.array([c for a in arms for c in a.coulomb], dtype=float),
         coulomb_velocity=np.array([a.coulomb_velocity for a in arms], dtype=float),
         min_sigma=np.array([a.ik_min_sigma for a in arms], dtype=float),
-        pitch_limit=float(np.pi / 2 - PITCH_MARGIN),
+        pitch_limit=float(pitch_limit(PITCH_MARGIN)),
     )
 
 

@@ -32,6 +32,7 @@ __all__ = [
     "ArmModel",
     "ArmTerms",
     "KinematicsError",
+    "DEFAULT_COULOMB_VELOCITY",
     "SystemError_",
     "PlanarProjection",
     "newton_inverse_kinematics",
@@ -115,6 +116,11 @@ class ArmModel(Protocol):
 
     def potential_energy(self, q, gravity) -> float:
         """Gravitational potential of the links."""
+
+
+#: The default velocity scale ``v_s`` (rad/s) of the Coulomb term's ``tanh(q̇/v_s)`` (SPEC §4): the band in
+#: which Coulomb friction builds up, for every arm, the scenario's plant and its friction compensation.
+DEFAULT_COULOMB_VELOCITY = 0.01
 
 
 def friction_law(viscous, coulomb, coulomb_velocity: float, dq) -> np.ndarray:

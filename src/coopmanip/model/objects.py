@@ -52,7 +52,9 @@ __all__ = [
     "transform",
     "GraspJacobians",
     "PITCH_MARGIN",
+    "pitch_limit",
     "check_pitch_margin",
+    "box_inertia",
     "MIN_GRASP_SEPARATION",
     "check_grasp_points",
     "check_inertia_tensor",
@@ -314,14 +316,34 @@ def body_rate_matrix_dot(rpy, drpy) -> np.ndarray:
 PITCH_MARGIN = np.radians(10.0)
 
 
+def pitch_limit(margin: float = PITCH_MARGIN) -> float:
+    """The largest ``|pitch|`` (rad) of an object pose: ``π/2 − margin`` (SPEC §5).
+
+    >>> round(float(np.degrees(pitch_limit())), 6)
+    80.0
+    """
+    return np.pi / 2 - margin
+
+
 def check_pitch_margin(x_o, *, margin: float = PITCH_MARGIN) -> None:
-    """Refuse an object pose within ``margin`` of pitch = ±90° (SPEC §5)."""
+    """Refuse an object pose within ``margin`` of pitch = ±90° (SPEC §5): ``|pitch| > pitch_limit(margin)``."""
     pitch = float(np.asarray(x_o, dtype=float)[4])
-    if abs(pitch) > np.pi / 2 - margin:
+    if abs(pitch) > pitch_limit(margin):
         raise KinematicsError(
             f"object pitch {np.degrees(pitch):.2f}° is within {np.degrees(margin):.0f}° of ±90°, where the "
             f"Euler-rate map E(φ) is singular (SPEC §5); keep |pitch| ≤ {90 - np.degrees(margin):.0f}°"
         )
+
+
+def box_inertia(mass: float, size) -> np.ndarray:
+    """The 3×3 inertia (kg m²) of a uniform box of ``mass`` (kg) and ``size = (a, b, c)`` (m) about its
+    COM, box axes: ``m/12 · diag(b² + c², a² + c², a² + b²)``.
+
+    >>> box_inertia(12.0, (1.0, 2.0, 3.0)).diagonal().tolist()
+    [13.0, 10.0, 5.0]
+    """
+    a, b, c = (float(s) for s in size)
+    return mass / 12.0 * np.diag([b * b + c * c, a * a + c * c, a * a + b * b])
 
 
 # -- spatial: the object -----------------------------------------------------------------------

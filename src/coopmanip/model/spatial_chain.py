@@ -44,7 +44,7 @@ from coopmanip.model.chain_kernels import (
 )
 from coopmanip.model.chain_step import PERIOD_OK, arm_evaluation, plant_model, plant_period, plant_work, solve_tips
 from coopmanip.model.interface import KinematicsError
-from coopmanip.model.objects import PITCH_MARGIN, SpatialObject, check_pitch_margin
+from coopmanip.model.objects import PITCH_MARGIN, SpatialObject, check_pitch_margin, pitch_limit
 from coopmanip.model.system import ReducedDynamics
 from coopmanip.model.urdf import ArmKinematicsError, TipSolver, UrdfArm
 
@@ -122,7 +122,7 @@ class SpatialChain:
         self._viscous = np.array([v for a in self.arms for v in a.viscous], dtype=float)
         self._coulomb = np.array([c for a in self.arms for c in a.coulomb], dtype=float)
         self._coulomb_velocity = np.array([a.coulomb_velocity for a in self.arms], dtype=float)
-        self._pitch_limit = np.pi / 2 - PITCH_MARGIN
+        self._pitch_limit = pitch_limit(PITCH_MARGIN)
         self._solve = TipSolver(self.arms)
         self._home = np.array([v for a in self.arms for v in a.q_home], dtype=float)
         m = self.m

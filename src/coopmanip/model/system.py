@@ -51,10 +51,58 @@ __all__ = [
     "permutation_active_passive",
     "is_analytic_planar",
     "system_constant",
+    "DEFAULT_GRAVITY",
+    "check_grasp_count",
+    "check_arm_joints",
+    "check_elbows",
+    "position_controllable",
+    "controllable_squeeze",
 ]
 
 #: Default gravity by object dimension: a horizontal plane (SPEC §1), Earth's in space (SPEC §5).
 DEFAULT_GRAVITY = {3: (0.0, 0.0), 6: (0.0, 0.0, -9.81)}
+
+
+def check_grasp_count(n_grasps: int, m: int) -> None:
+    """One grasp per arm: :class:`SystemError_` naming ``object.grasps`` otherwise."""
+    if n_grasps != m:
+        raise SystemError_(f"object.grasps: {n_grasps} grasps for {m} arms; give one per arm")
+
+
+def check_arm_joints(i: int, n_joints: int, n: int, joints=()) -> None:
+    """Arm ``i`` (0-based) is non-redundant: exactly ``n`` joints, the object's DOF, so that its J_i is square
+    (paper eq. 1); :class:`SystemError_` naming the arm otherwise (``joints``: its joint names, for the message)."""
+    if n_joints != n:
+        named = f" (joints = {list(joints)})" if joints else ""
+        raise SystemError_(
+            f"arms[{i}]: has {n_joints} joints{named}; the closed-chain model (paper eq. 1) needs "
+            f"non-redundant arms with exactly {n} joints (the object's DOF) so that J_i is square; "
+            f"give each arm {n} joints"
+        )
+
+
+def check_elbows(elbows, m: int) -> tuple[int, ...]:
+    """Each planar arm's elbow branch, ``+1`` (``sin q2 > 0``) or ``−1``, one per arm (empty: ``+1`` for every
+    arm); :class:`SystemError_` naming ``elbows`` otherwise."""
+    out = tuple(int(e) for e in elbows) if elbows else (1,) * m
+    if len(out) != m or any(e not in (1, -1) for e in out):
+        raise SystemError_(f"elbows: {len(out)} values for {m} arms, got {list(out)}; give one of +1/-1 per arm")
+    return out
+
+
+def position_controllable(n: int, n_active: int) -> bool:
+    """Whether ``n_active`` actuated joints can control an object of ``n`` DOF: ``n_a ≥ n`` (paper §2.3)."""
+    return n_active >= n
+
+
+def controllable_squeeze(n: int, m: int, n_active: int, n_passive: int) -> int:
+    """``n_e``, the independently controllable squeeze components (paper §2.3, after eq. 14):
+    ``n(m − 1) − n_p`` if ``n_a > n``, else 0 (clipped at 0).
+
+    >>> controllable_squeeze(3, 2, 6, 0), controllable_squeeze(3, 2, 5, 1), controllable_squeeze(3, 2, 3, 3)
+    (3, 2, 0)
+    """
+    return max(n * (m - 1) - n_passive, 0) if n_active > n else 0
 
 
 @dataclass(frozen=True)
@@ -85,8 +133,7 @@ class CooperativeSystem:
         m, n = len(arms), self.obj.n
         if m < 1:
             raise SystemError_("system: needs at least one arm")
-        if len(self.obj.grasps) != m:
-            raise SystemError_(f"object.grasps: {len(self.obj.grasps)} grasps for {m} arms; give one per arm")
+        check_grasp_count(len(self.obj.grasps), m)
         for i, arm in enumerate(arms):
             if arm.n_twist != n:
                 fix = ("spatial arms with a SpatialObject (or PlanarProjection(arm) for an arm that moves in the "
@@ -94,18 +141,8 @@ class CooperativeSystem:
                 raise SystemError_(
                     f"arms[{i}]: its tip twist has {arm.n_twist} components but the object has n = {n} DOF; use {fix}"
                 )
-            if arm.n != n:
-                names = getattr(arm, "joints", None)
-                named = f" (joints = {list(names)})" if names else ""
-                raise SystemError_(
-                    f"arms[{i}]: has {arm.n} joints{named}; the closed-chain model (paper eq. 1) needs "
-                    f"non-redundant arms with exactly {n} joints (the object's DOF) so that J_i is square; "
-                    f"give each arm {n} joints"
-                )
-        elbows = tuple(int(e) for e in self.elbows) if self.elbows else (1,) * m
-        if len(elbows) != m or any(e not in (1, -1) for e in elbows):
-            raise SystemError_(f"elbows: one of +1/-1 per arm expected, got {self.elbows}")
-        object.__setattr__(self, "elbows", elbows)
+            check_arm_joints(i, arm.n, n, getattr(arm, "joints", None) or ())
+        object.__setattr__(self, "elbows", check_elbows(self.elbows, m))
         dim = self.obj.gravity_dim
         gravity = DEFAULT_GRAVITY[n] if self.gravity is None else tuple(float(g) for g in np.ravel(self.gravity))
         if len(gravity) != dim or not all(np.isfinite(gravity)):
@@ -115,7 +152,7 @@ class CooperativeSystem:
         object.__setattr__(self, "_n_q", sum(a.n for a in arms))
         offsets = np.cumsum([0] + [a.n for a in arms])
         object.__setattr__(self, "slices", tuple(slice(int(a), int(b)) for a, b in zip(offsets[:-1], offsets[1:])))
-        if self.n_active < n:
+        if not position_controllable(n, self.n_active):
             raise SystemError_(
                 f"passive joints: only {self.n_active} active joints for an object with {n} DOF; "
                 f"position control needs n_a ≥ n = {n} (paper §2.3); make fewer joints passive"
@@ -160,7 +197,7 @@ class CooperativeSystem:
 
         ``n_e = n(m − 1) − n_p`` if ``n_a > n``, else 0.
         """
-        return max(self.n_squeeze - self.n_passive, 0) if self.n_active > self.n else 0
+        return controllable_squeeze(self.n, self.m, self.n_active, self.n_passive)
 
 
 def system_constant(system: CooperativeSystem, name: str, make) -> np.ndarray:

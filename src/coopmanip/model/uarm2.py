@@ -16,9 +16,11 @@ from __future__ import annotations
 import numpy as np
 
 from coopmanip.model.arm import Arm
+from coopmanip.model.interface import DEFAULT_COULOMB_VELOCITY
 from coopmanip.model.system import CooperativeSystem, RigidObject
 
-__all__ = ["UARM2_LINKS", "uarm2_arm", "uarm2_system", "uarm2_urdf", "BASE_DISTANCE"]
+__all__ = ["UARM2_LINKS", "UARM2_JOINTS_PER_ARM", "UNDERACTUATED_JOINT", "uarm2_arm", "uarm2_system", "uarm2_urdf",
+           "BASE_DISTANCE"]
 
 #: (mass kg, inertia about COM kg m², length m, joint → COM m) per link, SPEC §1.
 UARM2_LINKS = (
@@ -26,11 +28,16 @@ UARM2_LINKS = (
     (0.850, 0.0075, 0.203, 0.096),
     (0.625, 0.0060, 0.203, 0.077),
 )
+#: The joints of each arm of the two-arm system.
+UARM2_JOINTS_PER_ARM = (len(UARM2_LINKS), len(UARM2_LINKS))
+#: The passive joint of the underactuated system, ``(arm, joint)`` 0-based: joint 1 of arm 1 (paper §6.2).
+UNDERACTUATED_JOINT = (0, 0)
 BASE_DISTANCE = 0.45
 OBJECT_MASS, OBJECT_LENGTH, OBJECT_INERTIA = 0.025, 0.092, 2.3e-5
 
 
-def uarm2_arm(base=(0.0, 0.0, 0.0), *, passive=(False, False, False), viscous=(), coulomb=(), coulomb_velocity=0.01):
+def uarm2_arm(base=(0.0, 0.0, 0.0), *, passive=(False, False, False), viscous=(), coulomb=(),
+              coulomb_velocity=DEFAULT_COULOMB_VELOCITY):
     """One UArm II arm at ``base``."""
     masses, inertias, lengths, com = zip(*UARM2_LINKS)
     return Arm(
@@ -39,14 +46,18 @@ def uarm2_arm(base=(0.0, 0.0, 0.0), *, passive=(False, False, False), viscous=()
     )
 
 
-def uarm2_system(*, underactuated: bool = False, viscous=(), coulomb=(), coulomb_velocity=0.01) -> CooperativeSystem:
+def uarm2_system(*, underactuated: bool = False, viscous=(), coulomb=(),
+                 coulomb_velocity=DEFAULT_COULOMB_VELOCITY) -> CooperativeSystem:
     """The two-arm system; ``underactuated`` makes joint 1 of arm 1 passive (paper §6.2)."""
     half = OBJECT_LENGTH / 2
     obj = RigidObject(OBJECT_MASS, OBJECT_INERTIA, grasps=((-half, 0.0, np.pi / 2), (half, 0.0, np.pi / 2)))
-    arm1 = uarm2_arm((0.0, 0.0, 0.0), passive=(underactuated, False, False), viscous=viscous, coulomb=coulomb,
-                     coulomb_velocity=coulomb_velocity)
-    arm2 = uarm2_arm((BASE_DISTANCE, 0.0, 0.0), viscous=viscous, coulomb=coulomb, coulomb_velocity=coulomb_velocity)
-    return CooperativeSystem(arms=(arm1, arm2), obj=obj, elbows=(-1, 1))
+    bases = ((0.0, 0.0, 0.0), (BASE_DISTANCE, 0.0, 0.0))
+    arms = tuple(
+        uarm2_arm(base, passive=tuple(underactuated and (i, j) == UNDERACTUATED_JOINT for j in range(n)),
+                  viscous=viscous, coulomb=coulomb, coulomb_velocity=coulomb_velocity)
+        for i, (base, n) in enumerate(zip(bases, UARM2_JOINTS_PER_ARM))
+    )
+    return CooperativeSystem(arms=arms, obj=obj, elbows=(-1, 1))
 
 
 def uarm2_urdf() -> str:

@@ -18,8 +18,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopmanip.model.objects import SpatialObject, rotation_rpy, rpy_from_rotation
-from coopmanip.model.system import CooperativeSystem
+from coopmanip.model.interface import DEFAULT_COULOMB_VELOCITY
+from coopmanip.model.objects import SpatialObject, box_inertia, rotation_rpy, rpy_from_rotation
+from coopmanip.model.system import DEFAULT_GRAVITY, CooperativeSystem
 
 __all__ = [
     "UR5E_JOINTS",
@@ -49,7 +50,7 @@ BOX_CENTRE = (0.55, 0.0, 0.35)
 _REACH = 0.45
 
 
-def ur5e_arm(base=(0.0,) * 6, *, passive=(), viscous=(), coulomb=(), coulomb_velocity: float = 0.01,
+def ur5e_arm(base=(0.0,) * 6, *, passive=(), viscous=(), coulomb=(), coulomb_velocity: float = DEFAULT_COULOMB_VELOCITY,
              q_home=UR5E_HOME, mass_scale: float = 1.0, inertia_scale: float = 1.0):
     """One UR5e arm at ``base = (x, y, z, roll, pitch, yaw)``, tip frame ``tool0``.
 
@@ -75,8 +76,8 @@ def box_object(m: int = 2, *, mass: float = BOX_MASS, size=BOX_SIZE) -> SpatialO
     """
     if m not in (2, 3):
         raise ValueError(f"box_object: m = 2 or 3 arms, got {m}")
-    a, b, c = (float(s) for s in size)
-    inertia = mass / 12.0 * np.diag([b * b + c * c, a * a + c * c, a * a + b * b])
+    a, b = (float(s) for s in size[:2])
+    inertia = box_inertia(mass, size)
     approach = rotation_rpy((0.0, np.pi / 2, 0.0))  # tool z along the arm's forward x
     faces = [
         ((-a / 2, 0.0, 0.0), np.eye(3)),  # arm 1: forward = +x of the box
@@ -97,9 +98,10 @@ def _bases(m: int, size) -> list[tuple[float, ...]]:
     ][:m]
 
 
-def ur5e_box_system(m: int = 2, *, passive=(), viscous=(), coulomb=(), coulomb_velocity: float = 0.01,
-                    mass_scale: float = 1.0, inertia_scale: float = 1.0, object_mass_scale: float = 1.0,
-                    gravity=(0.0, 0.0, -9.81)) -> CooperativeSystem:
+def ur5e_box_system(m: int = 2, *, passive=(), viscous=(), coulomb=(),
+                    coulomb_velocity: float = DEFAULT_COULOMB_VELOCITY, mass_scale: float = 1.0,
+                    inertia_scale: float = 1.0, object_mass_scale: float = 1.0,
+                    gravity=DEFAULT_GRAVITY[6]) -> CooperativeSystem:
     """``m`` UR5e arms holding the example box (module docstring); gravity on (SPEC §5).
 
     ``passive``: ``(arm, joint)`` pairs (0-based) of passive joints. Friction values apply

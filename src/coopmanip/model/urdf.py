@@ -60,6 +60,7 @@ import numpy as np
 
 from coopmanip.model.chain_kernels import IK_DONE, IK_FIRST, newton_advance
 from coopmanip.model.interface import (
+    DEFAULT_COULOMB_VELOCITY,
     IK_MAX_ITERATIONS,
     IK_MAX_STEP,
     IK_MIN_SIGMA,
@@ -465,7 +466,7 @@ class UrdfArm:
     passive: tuple[bool, ...] = ()
     viscous: tuple[float, ...] = ()
     coulomb: tuple[float, ...] = ()
-    coulomb_velocity: float = 0.01
+    coulomb_velocity: float = DEFAULT_COULOMB_VELOCITY
     deadzone: tuple[float, ...] = ()
     q_home: tuple[float, ...] = ()
     ik_min_sigma: float = IK_MIN_SIGMA
