@@ -184,7 +184,7 @@ def _loaded_after(code: str, tmp_path) -> set[str]:
 def test_building_the_parser_loads_no_heavy_library(tmp_path):
     loaded = _loaded_after("from coopmanip.cli import build_parser\nbuild_parser().parse_args(['list'])", tmp_path)
     assert not {m for m in HEAVY if m in loaded}
-    assert "numba" not in loaded and "coopmanip.experiments.scenario" not in loaded
+    assert "numba" not in loaded and not {m for m in loaded if m.startswith("coopmanip.experiments.scenario")}
 
 
 @pytest.mark.slow
