@@ -5,13 +5,18 @@ Oracles:
 * Pinocchio (the project's rigid-body library, SPEC §5): ``forwardKinematics`` /
   ``updateFramePlacements``, ``getFrameJacobian(LOCAL_WORLD_ALIGNED)``, the frame's
   classical acceleration at q̈ = 0 (``getFrameClassicalAcceleration``, the definition of
-  ``UrdfArm.terms``' ``J̇ q̇``), ``crba``, ``rnea`` and ``computeGeneralizedGravity``, for
+  ``UrdfArm.terms``' ``J̇ q̇``), ``crba``, ``rnea``, ``computeGeneralizedGravity``, the Christoffel
+  ``computeCoriolisMatrix`` and the frame Jacobian's time variation
+  (``getFrameJacobianTimeVariation(LOCAL_WORLD_ALIGNED)``), for
   the bundled UR5e, the UR10 and the Franka Panda of ``example-robot-data``, a chain with
   prismatic and oblique joints, a fixed joint inside and rotor inertias (written here), and
   the UArm II as a planar URDF, each at seeded random states in the joint ranges;
 * the analytic planar arm's closed forms (:mod:`coopmanip.model.arm`) for the UArm II;
-* theory: M symmetric positive definite, Ṁ − 2C skew, q̇ᵀ(Ṁ − 2C)q̇ = 0 from the compiled
-  terms alone, τ = M q̈ + bias.
+* theory: M symmetric positive definite, Ṁ − 2C skew (with Pinocchio's C and with the compiled
+  one), q̇ᵀ(Ṁ − 2C)q̇ = 0 from the compiled terms alone, τ = M q̈ + bias, C q̇ + g = bias,
+  C's columns the polarisation ¼ [b(q̇ + e_j) − b(q̇ − e_j)] of the compiled RNEA, J̇ the
+  derivative of the compiled J along q̇ (central differences) and J̇ q̇ the tip's classical
+  acceleration.
 
 Tolerance against Pinocchio and the closed forms: 1e-12 of the largest magnitude of the
 quantity compared. Both sides are double-precision recursions over ≤ 7 bodies, whose
@@ -38,6 +43,9 @@ from coopmanip.model.rigid_body import (  # noqa: E402
     arm_terms_lanes,
     bias_torque,
     chain_work,
+    controller_terms,
+    controller_terms_lanes,
+    coriolis_matrix,
     forward_kinematics,
     forward_kinematics_lanes,
     gravity_torque,
@@ -46,6 +54,7 @@ from coopmanip.model.rigid_body import (  # noqa: E402
     mass_matrix,
     tip_acceleration_bias,
     tip_jacobian,
+    tip_jacobian_derivative,
 )
 from coopmanip.model import arm as planar  # noqa: E402
 from coopmanip.model.uarm2 import uarm2_arm, uarm2_urdf  # noqa: E402
@@ -286,6 +295,74 @@ def test_arm_terms_and_lanes_give_the_single_functions_bits(robot):
             np.testing.assert_array_equal(got, want)
 
 
+def test_coriolis_matrix_is_pinocchios_christoffel_c(robot):
+    """``C`` against ``computeCoriolisMatrix``; and, from the compiled RNEA alone, ``C q̇ + g = bias`` and each
+    column the polarisation ``¼ [b(q̇ + e_j) − b(q̇ − e_j)]`` of ``b(v) = C(q, v) v`` (the RNEA at q̈ = 0 without
+    gravity), the identity the kernel's docstring states (its round-off is that of the b(q̇ ± e_j) subtracted)."""
+    model, frame, chain = robot
+    data, work = pinocchio_data(model), chain_work(model.nv)
+    n = model.nv
+    C, bias, g, b_plus, b_minus = np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+    for q, dq, _ in random_states(model, 10):
+        coriolis_matrix(chain, q, dq, work, C)
+        close(C, pin.computeCoriolisMatrix(model, data, q, dq), "C")
+        bias_torque(chain, q, dq, GRAVITY, work, bias)
+        gravity_torque(chain, q, GRAVITY, work, g)
+        close(C @ dq + g, bias, "C q̇ + g")
+        for j in range(n):
+            e = np.eye(n)[j]
+            bias_torque(chain, q, dq + e, np.zeros(3), work, b_plus)
+            bias_torque(chain, q, dq - e, np.zeros(3), work, b_minus)
+            scale = max(np.abs(b_plus).max(), np.abs(b_minus).max())
+            np.testing.assert_allclose(C[:, j], (b_plus - b_minus) / 4, rtol=0, atol=RTOL * scale,
+                                       err_msg=f"C e_{j}")
+
+
+def test_tip_jacobian_derivative_is_pinocchios_time_variation(robot):
+    """``J̇`` against ``getFrameJacobianTimeVariation(LOCAL_WORLD_ALIGNED)``; ``J̇ q̇`` the classical acceleration
+    (:func:`tip_acceleration_bias`); and ``J̇`` the derivative of the compiled ``J`` along q̇ (central differences,
+    step 1e-6: truncation ≈ 1e-12 and round-off ≈ 1e-10 of |J|'s scale, tolerance 1e-8 of |J̇|'s)."""
+    model, frame, chain = robot
+    data, work = pinocchio_data(model), chain_work(model.nv)
+    n, eps = model.nv, 1e-6
+    Jdot, plus, minus, acc = np.zeros((6, n)), np.zeros((6, n)), np.zeros((6, n)), np.zeros(6)
+    for q, dq, _ in random_states(model, 11):
+        tip_jacobian_derivative(chain, q, dq, work, Jdot)
+        pin.computeJointJacobiansTimeVariation(model, data, q, dq)
+        pin.updateFramePlacements(model, data)
+        close(Jdot, pin.getFrameJacobianTimeVariation(model, data, frame, pin.LOCAL_WORLD_ALIGNED), "J̇")
+        tip_acceleration_bias(chain, q, dq, work, acc)
+        close(Jdot @ dq, acc, "J̇ q̇")
+        tip_jacobian(chain, q + eps * dq, work, plus)
+        tip_jacobian(chain, q - eps * dq, work, minus)
+        close(Jdot, (plus - minus) / (2 * eps), "J̇ against d/dt J", rtol=1e-8)
+
+
+def test_controller_terms_and_lanes_give_the_single_functions_bits(robot):
+    """:func:`controller_terms` (one pass) and its batch give exactly the single kernels' values."""
+    model, frame, chain = robot
+    n, work = model.nv, chain_work(model.nv)
+    states = list(random_states(model, 12, 4))
+    Q, DQ = np.array([s[0] for s in states]), np.array([s[1] for s in states])
+    B = len(states)
+    shapes = dict(M=(n, n), C=(n, n), g=(n,), J=(6, n), Jdot=(6, n), tip_acc=(6,))
+    lanes = {k: np.zeros((B, *v)) for k, v in shapes.items()}
+    controller_terms_lanes(chain, Q, DQ, GRAVITY, work, *lanes.values())
+    for b in range(B):
+        single = {k: np.zeros(v) for k, v in shapes.items()}
+        controller_terms(chain, Q[b], DQ[b], GRAVITY, work, *single.values())
+        alone = {k: np.zeros(v) for k, v in shapes.items()}
+        mass_matrix(chain, Q[b], work, alone["M"])
+        coriolis_matrix(chain, Q[b], DQ[b], work, alone["C"])
+        gravity_torque(chain, Q[b], GRAVITY, work, alone["g"])
+        tip_jacobian(chain, Q[b], work, alone["J"])
+        tip_jacobian_derivative(chain, Q[b], DQ[b], work, alone["Jdot"])
+        tip_acceleration_bias(chain, Q[b], DQ[b], work, alone["tip_acc"])
+        for name in shapes:
+            np.testing.assert_array_equal(lanes[name][b], single[name], err_msg=name)
+            np.testing.assert_array_equal(single[name], alone[name], err_msg=name)
+
+
 # ---------------------------------------------------------------- the planar arm's closed forms
 
 
@@ -317,17 +394,23 @@ def test_uarm2_urdf_chain_has_the_analytic_arms_closed_forms():
 
 
 def _fd_mass_matrix_rate(chain, work, q, dq, eps=1e-6):
-    """Ṁ by central differences of the compiled M along q̇ (truncation ε² ≈ 1e-12, round-off ≈ 1e-10)."""
+    """Ṁ = (∂M/∂q) q̇ by central differences of the compiled M along the unit direction of q̇, times ‖q̇‖ (Ṁ is
+    linear in q̇; a step of ε along u, not ε q̇, keeps the accuracy at any speed: a step below q's ulp would
+    give 0). Truncation ε² ≈ 1e-12, round-off ≈ 1e-10, both of |M| ‖q̇‖."""
     n = q.shape[0]
+    speed = np.linalg.norm(dq)
+    if speed == 0:
+        return np.zeros((n, n))
+    u = dq / speed
     plus, minus = np.zeros((n, n)), np.zeros((n, n))
-    mass_matrix(chain, q + eps * dq, work, plus)
-    mass_matrix(chain, q - eps * dq, work, minus)
-    return (plus - minus) / (2 * eps)
+    mass_matrix(chain, q + eps * u, work, plus)
+    mass_matrix(chain, q - eps * u, work, minus)
+    return (plus - minus) * (speed / (2 * eps))
 
 
 def test_mass_matrix_is_symmetric_positive_definite_and_mdot_minus_2c_is_skew(robot):
-    """With Pinocchio's Christoffel C (computeCoriolisMatrix) and Ṁ by central differences of the compiled M:
-    ``Ṁ − 2C`` skew to the FD accuracy (1e-7 of |Ṁ|'s scale)."""
+    """With Pinocchio's Christoffel C (computeCoriolisMatrix), and with the compiled one, and Ṁ by central
+    differences of the compiled M: ``Ṁ − 2C`` skew to the FD accuracy (1e-7 of |Ṁ|'s scale)."""
     model, frame, chain = robot
     data, work = pinocchio_data(model), chain_work(model.nv)
     M = np.zeros((model.nv, model.nv))
@@ -335,14 +418,17 @@ def test_mass_matrix_is_symmetric_positive_definite_and_mdot_minus_2c_is_skew(ro
         mass_matrix(chain, q, work, M)
         np.testing.assert_array_equal(M, M.T)
         assert np.linalg.eigvalsh(M).min() > 0
-        C = pin.computeCoriolisMatrix(model, data, q, dq)
-        N = _fd_mass_matrix_rate(chain, work, q, dq) - 2 * C
-        scale = np.abs(2 * C).max()
-        np.testing.assert_allclose(N + N.T, 0.0, atol=1e-7 * scale)
+        C_compiled = np.zeros((model.nv, model.nv))
+        coriolis_matrix(chain, q, dq, work, C_compiled)
+        for C in (pin.computeCoriolisMatrix(model, data, q, dq), C_compiled):
+            N = _fd_mass_matrix_rate(chain, work, q, dq) - 2 * C
+            scale = np.abs(2 * C).max()
+            np.testing.assert_allclose(N + N.T, 0.0, atol=1e-7 * scale)
 
 
 def _check_theory(chain, q, dq, ddq, gravity):
-    """M SPD, τ = M q̈ + bias, and the power identity q̇ᵀ Ṁ q̇ = 2 q̇ᵀ (bias − g) (that is q̇ᵀ(Ṁ − 2C)q̇ = 0),
+    """M SPD, τ = M q̈ + bias, the power identity q̇ᵀ Ṁ q̇ = 2 q̇ᵀ (bias − g) (that is q̇ᵀ(Ṁ − 2C)q̇ = 0), and of
+    :func:`controller_terms`: C q̇ + g = bias, Ṁ − 2C skew, J̇ q̇ the classical acceleration (the same M, g, J),
     from the compiled terms alone."""
     n = q.shape[0]
     work = chain_work(n)
@@ -354,10 +440,26 @@ def _check_theory(chain, q, dq, ddq, gravity):
     # round-off relative to the largest terms summed: the inertial M q̈ and the velocity products in bias
     scale = np.abs(M).max() * np.abs(ddq).max() + np.abs(bias).max()
     np.testing.assert_allclose(tau, expected, rtol=0, atol=RTOL * scale)
-    # both sides scale as |M| ‖q̇‖³; the FD Ṁ is accurate to ≈ 1e-9 of that (_fd_mass_matrix_rate)
+    # both sides scale as |M| ‖q̇‖³; the FD Ṁ is accurate to ≈ 1e-10 of that (_fd_mass_matrix_rate); bias − g
+    # carries the round-off of bias and g (RTOL of their scale), which dominates at very low speeds
+    speed = np.linalg.norm(dq)
     power = dq @ _fd_mass_matrix_rate(chain, work, q, dq) @ dq
     coriolis = 2 * dq @ (bias - g)
-    assert abs(power - coriolis) <= 1e-7 * np.abs(M).max() * np.linalg.norm(dq) ** 3
+    assert abs(power - coriolis) <= (1e-7 * np.abs(M).max() * speed ** 3
+                                     + 2 * RTOL * speed * (np.abs(bias).max() + np.abs(g).max()))
+    terms = dict(M=np.zeros((n, n)), C=np.zeros((n, n)), g=np.zeros(n), J=np.zeros((6, n)), Jdot=np.zeros((6, n)),
+                 tip_acc=np.zeros(6))
+    controller_terms(chain, q, dq, gravity, work, *terms.values())
+    for name, want in (("M", M), ("g", g), ("J", J), ("tip_acc", Jdq)):
+        np.testing.assert_array_equal(terms[name], want, err_msg=name)
+    C = terms["C"]
+    # C q̇ is the velocity part of bias: round-off relative to the larger of the two
+    np.testing.assert_allclose(C @ dq + g, bias, rtol=0, atol=RTOL * (np.abs(C).max() * speed + np.abs(bias).max()))
+    # Ṁ = C + Cᵀ (Ṁ − 2C skew): both sides scale as |M| ‖q̇‖, the FD Ṁ accurate to ≈ 1e-10 of that
+    skew = _fd_mass_matrix_rate(chain, work, q, dq) - C - C.T
+    assert np.abs(skew).max() <= 1e-7 * np.abs(M).max() * speed
+    np.testing.assert_allclose(terms["Jdot"] @ dq, Jdq, rtol=0,
+                               atol=RTOL * (np.abs(terms["Jdot"]).max() * speed + np.abs(Jdq).max()))
 
 
 _angles = st.floats(-10.0, 10.0, allow_nan=False)
