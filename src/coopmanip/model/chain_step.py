@@ -25,7 +25,7 @@ import numpy as np
 from numba import njit
 
 from coopmanip.model.chain_pack import pack_arm
-from coopmanip.model.rigid_body import arm_terms, chain_work, tip_jacobian
+from coopmanip.model.rigid_body import arm_terms, chain_work, controller_terms, tip_jacobian
 from coopmanip.model.chain_kernels import (
     IK_DONE,
     IK_FIRST,
@@ -36,7 +36,8 @@ from coopmanip.model.chain_kernels import (
 )
 from coopmanip.model.interface import IK_MAX_ITERATIONS, IK_MAX_STEP, IK_ROUND_OFF, IK_TOLERANCE
 
-__all__ = ["PlantModel", "PlantWork", "plant_model", "plant_work", "plant_period", "arm_evaluation", "solve_tips",
+__all__ = ["PlantModel", "PlantWork", "plant_model", "plant_work", "plant_period", "arm_evaluation",
+           "arm_controller_terms", "solve_tips",
            "PERIOD_OK", "PERIOD_NOT_FINITE", "PERIOD_UNREACHED", "PERIOD_SINGULAR", "PERIOD_PITCH"]
 
 #: :func:`plant_period`'s status: the period done; a stage's state not finite; an arm's inverse kinematics
@@ -142,6 +143,15 @@ def arm_evaluation(model, arms, q, dq, M, bias, g, J, tip_acc) -> None:
     for i in range(len(model.chains)):
         arm_terms(model.chains[i], q[6 * i: 6 * i + 6], dq[6 * i: 6 * i + 6], model.gravity, arms[i], M[i],
                   bias[i], g[i], J[i], tip_acc[i])
+
+
+@njit(**_OPTS)
+def arm_controller_terms(model, arms, q, dq, M, C, g, J, Jdot, tip_acc) -> None:
+    """Every arm's ``M``, Christoffel ``C``, ``g``, tip Jacobian, its derivative ``J̇`` and ``J̇ q̇`` at
+    ``(q, q̇)`` (6m each), stacked arm 1 first (:func:`~coopmanip.model.rigid_body.controller_terms`)."""
+    for i in range(len(model.chains)):
+        controller_terms(model.chains[i], q[6 * i: 6 * i + 6], dq[6 * i: 6 * i + 6], model.gravity, arms[i],
+                         M[i], C[i], g[i], J[i], Jdot[i], tip_acc[i])
 
 
 @njit(**_OPTS)

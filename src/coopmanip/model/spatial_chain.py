@@ -14,6 +14,10 @@ give, with the same equations and results to round-off (tested against them):
   (:func:`~coopmanip.model.chain_step.arm_evaluation`), kept in a :class:`ChainEvaluation`;
   :meth:`SpatialChain.evaluate_reference` the same by one ``computeAllTerms`` per arm
   (:meth:`~coopmanip.model.urdf.UrdfArm.write_dynamics`);
+* :meth:`SpatialChain.reduced`: the chain as the controller uses it, each arm's ``M``, Christoffel ``C``,
+  ``g``, ``J̇`` and ``J̇ q̇`` by the compiled rigid-body kernels
+  (:func:`~coopmanip.model.chain_step.arm_controller_terms`), the reduced model (eq. 7) compiled
+  (:func:`~coopmanip.model.chain_kernels.reduced_chain`);
 * :meth:`SpatialChain.period`: every RK4 substep of one control period in one compiled call
   (:func:`~coopmanip.model.chain_step.plant_period`); :meth:`SpatialChain.stage` and
   :meth:`SpatialChain.stage_joints` the same stages one by one with Pinocchio per arm (the oracle);
@@ -42,7 +46,15 @@ from coopmanip.model.chain_kernels import (
     reduced_chain,
     rk4_stage,
 )
-from coopmanip.model.chain_step import PERIOD_OK, arm_evaluation, plant_model, plant_period, plant_work, solve_tips
+from coopmanip.model.chain_step import (
+    PERIOD_OK,
+    arm_controller_terms,
+    arm_evaluation,
+    plant_model,
+    plant_period,
+    plant_work,
+    solve_tips,
+)
 from coopmanip.model.interface import KinematicsError
 from coopmanip.model.objects import PITCH_MARGIN, SpatialObject, check_pitch_margin
 from coopmanip.model.system import ReducedDynamics
@@ -134,9 +146,7 @@ class SpatialChain:
         views = [a.dynamics_views() for a in self.arms]
         self._M_views = tuple(v[0] for v in views)
         self._nle_views = tuple(v[1] for v in views)
-        self._g_views = tuple(v[2] for v in views)
         self._dynamics = tuple(a.dynamics_function(self.gravity) for a in self.arms)
-        self._terms = tuple(a.terms_function(self.gravity) for a in self.arms)
         self.n_q = system.n_q
         self._model = plant_model(system)  # the arms packed for the compiled rigid-body kernels
         self._work = plant_work(m)
@@ -263,16 +273,16 @@ class SpatialChain:
 
     def reduced(self, x_o, dx_o, q_near=None) -> ReducedChain:
         """The chain at ``(x_o, ẋ_o)`` as the controller uses it (:class:`ReducedChain`): the joints by inverse
-        kinematics from ``q_near`` (each arm's ``q_home`` when ``None``), each arm's terms (Pinocchio), the
-        reduced model (eq. 7) (:func:`~coopmanip.model.chain_kernels.reduced_chain`)."""
+        kinematics from ``q_near`` (each arm's ``q_home`` when ``None``), each arm's ``M``, ``C``, ``g``, ``J̇``
+        and ``J̇ q̇`` (the compiled kernels, :func:`~coopmanip.model.chain_step.arm_controller_terms`; the tip
+        Jacobians the inverse kinematics ended with), the reduced model (eq. 7)
+        (:func:`~coopmanip.model.chain_kernels.reduced_chain`)."""
         x_o, dx_o = np.asarray(x_o, dtype=float), np.asarray(dx_o, dtype=float)
         q, dq, J_tip = self.joints(x_o, dx_o, self._home if q_near is None else q_near)
         m = self.m
-        Jdot, tip_acc, C_arm = np.empty((m, 6, 6)), np.empty((m, 6)), np.empty((m, 6, 6))
-        for i, terms in enumerate(self._terms):
-            tip_acc[i], C_arm[i], Jdot[i] = terms(q[6 * i: 6 * i + 6], dq[6 * i: 6 * i + 6])
-        M_arm, g_arm = np.empty((m, 6, 6)), np.empty((m, 6))
-        gather_dynamics(self._M_views, self._g_views, M_arm, g_arm)
+        M_arm, C_arm, g_arm, J_q, Jdot, tip_acc = (np.empty((m, 6, 6)), np.empty((m, 6, 6)), np.empty((m, 6)),
+                                                  np.empty((m, 6, 6)), np.empty((m, 6, 6)), np.empty((m, 6)))
+        arm_controller_terms(self._model, self._work.arms, q, dq, M_arm, C_arm, g_arm, J_q, Jdot, tip_acc)
         B, Bdot_dx, D = np.empty((m, 6, 6)), np.empty((m, 6)), np.empty((m, 6, 6))
         Mbar, Cbar, gbar, M_o, bias_o, W = (np.empty((6, 6)), np.empty((6, 6)), np.empty(6), np.empty((6, 6)),
                                             np.empty(6), np.zeros((6, 6)))

@@ -627,7 +627,7 @@ class UrdfArm:
 
     def dynamics_views(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(M, C q̇ + g, g)``: views of Pinocchio's data, written by ``computeAllTerms``
-        (:meth:`dynamics_function`, :meth:`terms_function`)."""
+        (:meth:`dynamics_function`)."""
         return self._ws.M, self._ws.nle, self._ws.g
 
     def tip_kinematics(self, q) -> np.ndarray:
@@ -660,28 +660,6 @@ class UrdfArm:
             return acceleration(model, data, frame, world).vector
 
         return dynamics
-
-    def terms_function(self, gravity):
-        """:meth:`terms` without the tip Jacobian, at ``gravity``, as a function of ``(q, q̇)`` (Pinocchio's
-        arguments bound, the same calls as :meth:`terms`): returns ``(J̇ q̇, C, J̇)`` and leaves ``M`` and
-        ``g`` in :meth:`dynamics_views`."""
-        pin = _pinocchio()
-        ws = self._ws
-        all_terms, acceleration = pin.computeAllTerms, pin.getFrameClassicalAcceleration
-        coriolis = pin.computeCoriolisMatrix
-        variation, jacobian_variation = pin.computeJointJacobiansTimeVariation, pin.getFrameJacobianTimeVariation
-        model, data, frame, world = ws.model, ws.data, ws.frame, pin.LOCAL_WORLD_ALIGNED
-
-        def terms(q, dq):
-            if ws.gravity_key is not gravity:
-                self._set_gravity(gravity)
-            all_terms(model, data, q, dq)
-            tip_acc = acceleration(model, data, frame, world).vector
-            C = coriolis(model, data, q, dq)
-            variation(model, data, q, dq)
-            return tip_acc, C, jacobian_variation(model, data, frame, world)
-
-        return terms
 
     def friction(self, dq) -> np.ndarray:
         return friction_law(self.viscous, self.coulomb, self.coulomb_velocity, dq)
