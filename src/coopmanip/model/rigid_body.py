@@ -1,16 +1,25 @@
-"""Kinematics and dynamics of one serial arm, compiled (numba): FK, tip Jacobian, J̇q̇, M, bias, g, RNEA.
+"""Kinematics and dynamics of one serial arm, compiled (numba): FK, tip Jacobian, J̇, J̇q̇, M, C, bias, g, RNEA.
 
 Why written here: no library offers rigid-body dynamics callable from numba-compiled
 code. Pinocchio (the project's oracle, :mod:`coopmanip.model.urdf`) is C++ behind Python
 bindings, as are RBDL, Drake and MuJoCo; a compiled closed loop cannot call them per step
-without returning to Python. So the two classical algorithms are written out, short:
+without returning to Python. So the classical algorithms are written out, short:
 
 * the recursive Newton–Euler algorithm (RNEA; Featherstone, *Rigid Body Dynamics
   Algorithms*, 2008, Table 5.1; Lynch & Park, *Modern Robotics*, §8.3) for the inverse
   dynamics ``τ = M(q) q̈ + C(q, q̇) q̇ + g(q)``, the bias ``C q̇ + g`` (q̈ = 0) and, from
   its velocities and accelerations, the tip's ``J̇ q̇``;
 * the composite-rigid-body algorithm (CRBA; Featherstone 2008, Table 6.2) for ``M(q)``,
-  whose composite inertias also give ``g(q)`` (the gravity wrench of every subtree).
+  whose composite inertias also give ``g(q)`` (the gravity wrench of every subtree);
+* the full Coriolis matrix ``C(q, q̇)`` in the Christoffel form (Pinocchio's
+  ``computeCoriolisMatrix``, ``Ṁ − 2C`` skew) as the RNEA's symmetric bilinear form in two
+  velocities, column j at ``(q̇, e_j)``: ``C e_j = ¼ [b(q̇ + e_j) − b(q̇ − e_j)]``, ``b(v) = C(q, v) v``
+  the RNEA at ``q̈ = 0`` without gravity, written as one backward sweep per column (:func:`_coriolis`);
+* the tip Jacobian's time derivative ``J̇`` from the bodies' velocities, ``Ṡ_j = V_j × S_j``
+  (:func:`_jacobian_derivative`).
+
+:func:`arm_terms` gives the plant's terms of one arm on one forward kinematics, and
+:func:`controller_terms` the controller's (``M``, ``C``, ``g``, ``J``, ``J̇``, ``J̇ q̇``).
 
 Conventions (Pinocchio's, so that the results compare entry by entry):
 
@@ -32,7 +41,8 @@ Conventions (Pinocchio's, so that the results compare entry by entry):
   ``LOCAL_WORLD_ALIGNED``, :meth:`~coopmanip.model.urdf.UrdfArm.tip_jacobian`), and
   ``J̇ q̇`` is the tip origin's **classical** acceleration at ``q̈ = 0`` in the same axes
   (``getFrameClassicalAcceleration(…, LOCAL_WORLD_ALIGNED)``, as
-  :meth:`~coopmanip.model.urdf.UrdfArm.terms`), gravity excluded: ``ẍ_tip = J q̈ + J̇ q̇``.
+  :meth:`~coopmanip.model.urdf.UrdfArm.terms`), gravity excluded: ``ẍ_tip = J q̈ + J̇ q̇``, with
+  ``J̇ = dJ/dt`` (``getFrameJacobianTimeVariation(…, LOCAL_WORLD_ALIGNED)``).
 * ``gravity`` is the world's acceleration of gravity (3,), an argument of each call.
 
 Every function writes its results into arrays it is given and allocates nothing (compiled
