@@ -11,6 +11,8 @@ constrained dynamics (:func:`~coopmanip.model.chain_kernels.constrained_accelera
 The equations, the order of the operations and the seeds are those of
 :meth:`coopmanip.plant.Plant._step_spatial_reference` (Pinocchio per arm), which stays the
 oracle and the path that words a refusal: this kernel only reports which one (a status code).
+:func:`arm_controller_terms` gives the controller every arm's ``M``, ``C``, ``g``, ``J``, ``J̇`` and
+``J̇ q̇`` in one compiled call (:func:`~coopmanip.model.rigid_body.controller_terms`).
 
 The model is a :class:`PlantModel` and the scratch a :class:`PlantWork` (both NamedTuples,
 built by keyword: :func:`plant_model`, :func:`plant_work`). A work value must not be used
