@@ -32,7 +32,7 @@ import importlib.metadata
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 pin = pytest.importorskip("pinocchio")
@@ -477,6 +477,7 @@ def test_theory_holds_at_any_ur5e_state(q, dq, ddq, g):
 @settings(max_examples=40, deadline=None)
 @given(q=st.tuples(_angles, st.floats(-0.3, 0.4), _angles), dq=st.lists(_rates, min_size=3, max_size=3),
        ddq=st.lists(_rates, min_size=3, max_size=3), g=st.lists(st.floats(-20, 20), min_size=3, max_size=3))
+@example(q=(0.0, 0.0, 0.0), dq=[0.0, 8.826746349809416e-42, 0.0], ddq=[0.0, 0.0, 0.0], g=[0.0, 0.0, 2.0625])
 def test_theory_holds_at_any_state_of_the_mixed_chain(q, dq, ddq, g):
     chain = cached_robot("mixed")[2]
     _check_theory(chain, np.array(q), np.array(dq), np.array(ddq), np.array(g))
