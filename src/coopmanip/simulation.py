@@ -176,27 +176,45 @@ def measured_arrays(arrays) -> dict[str, np.ndarray]:
 ENGINES = ("compiled", "reference")
 
 
-def compiled_engine_refusal(plant_system, controller) -> str | None:
+def compiled_engine_refusal(plant_system, controller, *, disturbance=None, switch=None) -> str | None:
     """Why the compiled kernels cannot run this closed loop, or ``None`` when they can.
 
-    The one rule every caller uses (:func:`simulate`, the scenario build, campaigns): the kernels
-    model planar analytic arms (:class:`coopmanip.model.arm.Arm`) tracking a straight line with
-    quintic timing (:class:`coopmanip.task.QuinticTask`); anything else runs on the reference engine.
+    The one rule every caller uses (:func:`simulate`, the scenario build, campaigns). Two compiled loops
+    exist: the lane kernels (:mod:`coopmanip.kernels`) for planar analytic arms
+    (:class:`coopmanip.model.arm.Arm`) tracking a straight line with quintic timing
+    (:class:`coopmanip.task.QuinticTask`), and :func:`coopmanip.controllers.spatial_loop.closed_loop` for a
+    spatial object held by six-joint URDF arms (any task: its reference is tabulated), the computed-torque,
+    game-theory and quasi-LPV laws and a windowed-sine disturbance. Anything else runs on the reference
+    engine. ``disturbance`` and ``switch`` (the plant's and the fault response, where known) are checked too.
     """
+    from coopmanip.model.spatial_chain import has_spatial_chain
+    from coopmanip.plant import WindowedSineDisturbance
     from coopmanip.task import QuinticTask
 
+    if has_spatial_chain(plant_system) and has_spatial_chain(controller.system):
+        from coopmanip.controllers.spatial_loop import loop_law_refusal
+
+        if disturbance is not None and not isinstance(disturbance, WindowedSineDisturbance):
+            return "the compiled spatial loop models a windowed-sine disturbance (WindowedSineDisturbance) only"
+        for law in (controller,) + (() if switch is None else (switch.after,)):
+            refusal = loop_law_refusal(law)
+            if refusal is not None:
+                return refusal
+        return None
     if not (is_analytic_planar(plant_system) and is_analytic_planar(controller.system)):
-        return "the compiled kernels model planar analytic arms (coopmanip.model.arm.Arm) only"
+        return ("the compiled kernels model planar analytic arms (coopmanip.model.arm.Arm) and spatial objects "
+                "held by six-joint URDF arms only")
     if not isinstance(controller.task, QuinticTask):
         return (f"the compiled kernels track a straight line with quintic timing (QuinticTask) only, "
                 f"not a {type(controller.task).__name__}")
     return None
 
 
-def choose_engine(plant_system, controller) -> str:
+def choose_engine(plant_system, controller, *, disturbance=None, switch=None) -> str:
     """``"compiled"`` where the kernels model the closed loop (:func:`compiled_engine_refusal`), else
     ``"reference"``."""
-    return "reference" if compiled_engine_refusal(plant_system, controller) else "compiled"
+    refusal = compiled_engine_refusal(plant_system, controller, disturbance=disturbance, switch=switch)
+    return "reference" if refusal else "compiled"
 
 
 def simulate(
@@ -234,11 +252,13 @@ def simulate(
     if plant.substeps == "auto":  # the plant's step decided once, along the task (coopmanip.plant.choose_plant_step)
         plant, _ = plant.resolved(dt, task_poses(controller.task, duration))
     if engine is None:
-        engine = choose_engine(system, controller)
+        engine = choose_engine(system, controller, disturbance=plant.disturbance, switch=switch)
     if engine == "compiled":
-        refusal = compiled_engine_refusal(system, controller)
+        refusal = compiled_engine_refusal(system, controller, disturbance=plant.disturbance, switch=switch)
         if refusal is not None:
             raise ValueError(f"engine='compiled': {refusal}; use engine='reference' (or leave engine out)")
+        if not is_analytic_planar(system):
+            return _simulate_spatial_compiled(plant, controller, steps, sensors, sensor_model, seed, progress, switch)
         return _simulate_compiled(plant, controller, steps, sensors, sensor_model, seed, progress, switch)
     if engine != "reference":
         raise ValueError(f"engine: {engine!r} is not one of {ENGINES}")
@@ -331,6 +351,89 @@ def _simulate_compiled(plant, controller, steps, sensors, sensor_model, seed, pr
     arrays["lam"] = arrays["lam"][:, :_lam_columns(controller, switch)]
     meas = {"x_o_meas": arrays.pop("x_m"), "dx_o_meas": arrays.pop("dx_m"), "h_oS_meas": arrays.pop("h_oS_m")}
     return Trajectory(t=t, x_o_des=x_d, dx_o_des=dx_d, **arrays, **meas)
+
+
+def _simulate_spatial_compiled(plant, controller, steps, sensors, sensor_model, seed, progress, switch) -> Trajectory:
+    """:func:`simulate` of a spatial system of URDF arms in one compiled call
+    (:func:`coopmanip.controllers.spatial_loop.closed_loop`); a stop is worded by the reference engine's own
+    step at the recorded state (the same equations), else by its status."""
+    from coopmanip.controllers.spatial_loop import STOP_OK, LoopRun, closed_loop, loop_law, loop_recording, loop_work
+    from coopmanip.model.chain_step import plant_model, plant_work
+    from coopmanip.plant import NEVER, effort_limits, first_control_step
+
+    system, dt = plant.system, controller.dt
+    m, n_q, N = system.m, system.n_q, steps + 1
+    first = loop_law(controller)
+    second = first if switch is None else loop_law(switch.after)
+    t_grid = np.arange(N) * dt
+    x_d, dx_d, ddx_d = (np.ascontiguousarray(a, dtype=float) for a in controller.task.reference(t_grid))
+    nz_q, nz_dq, nz_h = (np.ascontiguousarray(a, dtype=float) for a in sensor_noise_arrays(sensors, seed, steps, n_q))
+    step_q, alpha_v, alpha_h = sensor_model.coefficients(dt)
+    dist, center, width = np.zeros((4, n_q)), 0.0, 1.0
+    if plant.disturbance is not None:
+        d = plant.disturbance
+        dist[0], dist[1], dist[2], dist[3] = d.amplitude, d.frequency, d.phase, 1.0
+        center, width = float(d.center), float(d.width)
+    dead = [getattr(a, "deadzone", None) for a in system.arms]
+    deadzone = np.concatenate([np.zeros(a.n) if dz is None else np.asarray(dz, float) for a, dz in zip(system.arms, dead)])
+    limit = effort_limits(system) if plant.saturate else np.full(n_q, np.inf)
+    fault = plant.fault
+    carry = np.zeros(0, np.int64)
+    if switch is not None:
+        from coopmanip.controllers.faults import carry_map
+
+        carry = carry_map(controller, switch.after)
+    run = LoopRun(
+        steps=int(steps), substeps=int(plant.substeps), max_speed=float(plant.max_speed), x_d=x_d, dx_d=dx_d,
+        ddx_d=ddx_d, noise_q=nz_q, noise_dq=nz_dq, noise_h=nz_h, encoder_step=float(step_q), alpha_v=float(alpha_v),
+        alpha_h=float(alpha_h), dist=dist, dist_center=center, dist_width=width,
+        limit=np.ascontiguousarray(limit, dtype=float), deadzone=np.ascontiguousarray(deadzone, dtype=float),
+        fault_joint=-1 if fault is None else int(fault.joint),
+        fault_step=NEVER if fault is None else first_control_step(fault.time, dt),
+        switch_step=NEVER if switch is None else switch.step(dt), carry=carry)
+    x0 = np.ascontiguousarray(x_d[0])
+    start = plant.initial_state(x0)
+    lam_columns = _lam_columns(controller, switch)
+    rec = loop_recording(steps, m, lam_columns)
+    w = loop_work(m, max(len(controller.controlled), len(switch.after.controlled) if switch else 0))
+    stop, pw = np.zeros(3, np.int64), plant_work(m)
+    closed_loop(plant_model(system), pw, plant_model(controller.system), plant_work(m), first, second, w, run, x0,
+                np.ascontiguousarray(start.q, dtype=float), np.ascontiguousarray(start.dq, dtype=float), rec, stop)
+    status, k = int(stop[0]), int(stop[1])
+    if status != STOP_OK:
+        _word_stop(plant, controller, switch, rec, w, pw, stop, (x_d[k], dx_d[k], ddx_d[k]))
+    if progress is not None:
+        progress(steps * dt)
+    arrays = rec._asdict()
+    return Trajectory(t=t_grid, x_o_des=x_d, dx_o_des=dx_d, **arrays)
+
+
+def _word_stop(plant, controller, switch, rec, w, pw, stop, reference) -> None:
+    """Raise the error the reference engine raises where the compiled spatial loop stopped: its own step at the
+    recorded state (the controller's from the last measurement, or the plant's period), else the status."""
+    from coopmanip.controllers.spatial_loop import STOP_CONTROLLER, STOP_PARTITION, STOP_SPEED
+    from coopmanip.plant import STATUS_NONFINITE, STATUS_SPEED, PlantState
+
+    status, k, period = (int(v) for v in stop)
+    dt = controller.dt
+    t = k * dt
+    if status in (STOP_CONTROLLER, STOP_PARTITION):
+        law = switch.after if switch is not None and k >= switch.step(dt) else controller
+        m = controller.system.m
+        law.step(Measurement(t, w.q_m.copy(), w.dq_m.copy(), w.h_m.reshape(m, -1).copy()),
+                 w.integral[:len(law.controlled)].copy(), reference=reference)
+        raise SimulationError(f"t = {t:.4f} s: the controller's model failed (a singular matrix or an unreachable "
+                              f"pose); the run diverged", status=STATUS_NONFINITE, time=t)
+    if status == STOP_SPEED:  # (the message of coopmanip.plant.Plant's step)
+        raise SimulationError(f"t = {t:.4f} s: joint speed {np.abs(pw.dq).max():.3g} exceeds {plant.max_speed:g}; "
+                              f"the run diverged", status=STATUS_SPEED, time=t)
+    if period < 0:  # the wrenches at a state the last period reached
+        raise SimulationError(f"t = {t:.4f} s: the plant's constrained dynamics are singular (or the object's pitch "
+                              f"passed its margin); the run diverged", status=STATUS_NONFINITE, time=t)
+    state = PlantState(t, rec.x_o[k].copy(), rec.dx_o[k].copy(), rec.q[k].copy(), rec.dq[k].copy())
+    plant._step_spatial_reference(state, plant._delivered(rec.tau_applied[k]), dt)
+    raise SimulationError(f"t = {t:.4f} s: the plant's step failed (status {period}); the run diverged",
+                          status=STATUS_NONFINITE, time=t)
 
 
 def _lam_columns(controller: CooperativeController, switch: ControllerSwitch | None) -> int:
