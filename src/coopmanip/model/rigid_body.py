@@ -65,9 +65,13 @@ __all__ = [
     "bias_torque",
     "gravity_torque",
     "arm_terms",
+    "coriolis_matrix",
+    "tip_jacobian_derivative",
+    "controller_terms",
     "forward_kinematics_lanes",
     "inverse_dynamics_lanes",
     "arm_terms_lanes",
+    "controller_terms_lanes",
 ]
 
 REVOLUTE, PRISMATIC = 0, 1
@@ -101,6 +105,7 @@ class ChainWork(NamedTuple):
     V: np.ndarray  # (n, 6) body velocities
     A: np.ndarray  # (n, 6) body accelerations (gravity excluded)
     F: np.ndarray  # (n, 6) subtree forces
+    P: np.ndarray  # (n, 6) body momenta I_i V_i (world, about the origin)
     c_m: np.ndarray  # (n,) composite inertia of bodies i … n−1: mass
     c_h: np.ndarray  # (n, 3) first moment
     c_J: np.ndarray  # (n, 3, 3) rotational inertia about the origin
@@ -112,8 +117,8 @@ def chain_work(n: int) -> ChainWork:
     """A fresh :class:`ChainWork` for a chain of ``n`` joints."""
     return ChainWork(R=np.zeros((n, 3, 3)), p=np.zeros((n, 3)), tip_R=np.zeros((3, 3)), tip_p=np.zeros(3),
                      S=np.zeros((n, 6)), h=np.zeros((n, 3)), J_o=np.zeros((n, 3, 3)), V=np.zeros((n, 6)),
-                     A=np.zeros((n, 6)), F=np.zeros((n, 6)), c_m=np.zeros(n), c_h=np.zeros((n, 3)),
-                     c_J=np.zeros((n, 3, 3)), X=np.zeros((3, 3)), zero=np.zeros(n))
+                     A=np.zeros((n, 6)), F=np.zeros((n, 6)), P=np.zeros((n, 6)), c_m=np.zeros(n),
+                     c_h=np.zeros((n, 3)), c_J=np.zeros((n, 3, 3)), X=np.zeros((3, 3)), zero=np.zeros(n))
 
 
 _kernel = njit(cache=True, nogil=True, _nrt=False, error_model="numpy")
@@ -408,6 +413,121 @@ def arm_terms(chain, q, dq, gravity, work, M, bias, g, J, Jdot_qdot):
     _tip_bias(work, Jdot_qdot)
 
 
+@_inline
+def _coriolis(chain, work, C):
+    """``C`` (n, n): the Christoffel-consistent Coriolis matrix ``C(q, q̇)`` (Pinocchio's
+    ``computeCoriolisMatrix``), from the velocities ``work.V`` (after :func:`_motion`).
+
+    The identity: ``b(u) = C(q, u) u``, the RNEA at ``q̈ = 0`` without gravity, is a quadratic form in
+    ``u``, and the Christoffel ``C`` is symmetric in its two velocities, ``C(q, u) w = C(q, w) u``; so
+    column j is the polarisation ``C(q, q̇) e_j = b(q̇, e_j) = ¼ [b(q̇ + e_j) − b(q̇ − e_j)]`` of the
+    RNEA's bilinear form. That form, written out (``V_i = Σ_{k≤i} S_k q̇_k``, ``A_i(u) = Σ_{l≤k≤i} S_l u_l
+    × S_k u_k``, ``f_i(u) = I_i A_i + V_i ×* I_i V_i``) at ``w = e_j``, where ``V_i(e_j) = S_j`` for i ≥ j and
+    0 before: for the bodies i ≥ j the acceleration ``a_i = (V_{j−1} − ½ V_i) × S_j``, the force
+    ``f_i = I_i a_i + ½ (V_i ×* I_i S_j + S_j ×* I_i V_i)``, and ``C_ij = S_iᵀ Σ_{k ≥ max(i, j)} f_k``.
+    One backward sweep per column, no difference taken: O(n²), round-off as the RNEA's. The body
+    momenta ``I_i V_i`` go to ``work.P``.
+    """
+    S, V, P = work.S, work.V, work.P
+    n = S.shape[0]
+    for i in range(n):
+        P[i, 0], P[i, 1], P[i, 2], P[i, 3], P[i, 4], P[i, 5] = _inertia_times(
+            chain.mass[i], work.h[i], work.J_o[i], V[i, 0], V[i, 1], V[i, 2], V[i, 3], V[i, 4], V[i, 5])
+    for j in range(n):
+        s0, s1, s2, s3, s4, s5 = S[j, 0], S[j, 1], S[j, 2], S[j, 3], S[j, 4], S[j, 5]
+        u0, u1, u2, u3, u4, u5 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0  # V_{j−1}
+        if j > 0:
+            u0, u1, u2, u3, u4, u5 = V[j - 1, 0], V[j - 1, 1], V[j - 1, 2], V[j - 1, 3], V[j - 1, 4], V[j - 1, 5]
+        F0, F1, F2, F3, F4, F5 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0  # Σ_{k ≥ i} f_k
+        for i in range(n - 1, j - 1, -1):
+            m, h, Jo = chain.mass[i], work.h[i], work.J_o[i]
+            v0, v1, v2, w0, w1, w2 = V[i, 0], V[i, 1], V[i, 2], V[i, 3], V[i, 4], V[i, 5]
+            d0, d1, d2 = u0 - 0.5 * v0, u1 - 0.5 * v1, u2 - 0.5 * v2
+            d3, d4, d5 = u3 - 0.5 * w0, u4 - 0.5 * w1, u5 - 0.5 * w2
+            # a = d × S_j (motion cross product, as in _motion)
+            x0, x1, x2 = _cross(d3, d4, d5, s0, s1, s2)
+            y0, y1, y2 = _cross(d0, d1, d2, s3, s4, s5)
+            z0, z1, z2 = _cross(d3, d4, d5, s3, s4, s5)
+            f0, f1, f2, n0, n1, n2 = _inertia_times(m, h, Jo, x0 + y0, x1 + y1, x2 + y2, z0, z1, z2)
+            # V_i ×* (I_i S_j) and S_j ×* P_i (force cross product, as in _torques)
+            k0, k1, k2, l0, l1, l2 = _inertia_times(m, h, Jo, s0, s1, s2, s3, s4, s5)
+            a0, a1, a2 = _cross(w0, w1, w2, k0, k1, k2)
+            b0, b1, b2 = _cross(w0, w1, w2, l0, l1, l2)
+            c0, c1, c2 = _cross(v0, v1, v2, k0, k1, k2)
+            e0, e1, e2 = _cross(s3, s4, s5, P[i, 0], P[i, 1], P[i, 2])
+            g0, g1, g2 = _cross(s3, s4, s5, P[i, 3], P[i, 4], P[i, 5])
+            t0, t1, t2 = _cross(s0, s1, s2, P[i, 0], P[i, 1], P[i, 2])
+            F0 += f0 + 0.5 * (a0 + e0)
+            F1 += f1 + 0.5 * (a1 + e1)
+            F2 += f2 + 0.5 * (a2 + e2)
+            F3 += n0 + 0.5 * (b0 + c0 + g0 + t0)
+            F4 += n1 + 0.5 * (b1 + c1 + g1 + t1)
+            F5 += n2 + 0.5 * (b2 + c2 + g2 + t2)
+            C[i, j] = S[i, 0] * F0 + S[i, 1] * F1 + S[i, 2] * F2 + S[i, 3] * F3 + S[i, 4] * F4 + S[i, 5] * F5
+        for i in range(j):
+            C[i, j] = S[i, 0] * F0 + S[i, 1] * F1 + S[i, 2] * F2 + S[i, 3] * F3 + S[i, 4] * F4 + S[i, 5] * F5
+
+
+@_inline
+def _jacobian_derivative(work, Jdot):
+    """``J̇`` (6, n), the time derivative of :func:`_jacobian`'s tip Jacobian, from ``work.V`` (after
+    :func:`_motion`): a body-fixed axis in world coordinates moves as ``Ṡ_j = V_j × S_j`` (motion cross
+    product) and the tip point as ``ẋ = v_N + ω_N × x`` (N the last body), so the column
+    ``(S_v + S_ω × x, S_ω)`` has the derivative ``(Ṡ_v + Ṡ_ω × x + S_ω × ẋ, Ṡ_ω)``. For a revolute joint
+    (axis z_j through p_j) that is ``[(ω_j × z_j) × (x − p_j) + z_j × (ẋ − ṗ_j); ω_j × z_j]``, for a
+    prismatic one ``[ω_j × z_j; 0]``: Pinocchio's ``getFrameJacobianTimeVariation(LOCAL_WORLD_ALIGNED)``.
+    """
+    S, V, x = work.S, work.V, work.tip_p
+    N = S.shape[0] - 1
+    e0, e1, e2 = _cross(V[N, 3], V[N, 4], V[N, 5], x[0], x[1], x[2])
+    r0, r1, r2 = V[N, 0] + e0, V[N, 1] + e1, V[N, 2] + e2  # ẋ
+    for j in range(N + 1):
+        a0, a1, a2 = _cross(V[j, 3], V[j, 4], V[j, 5], S[j, 0], S[j, 1], S[j, 2])
+        b0, b1, b2 = _cross(V[j, 0], V[j, 1], V[j, 2], S[j, 3], S[j, 4], S[j, 5])
+        w0, w1, w2 = _cross(V[j, 3], V[j, 4], V[j, 5], S[j, 3], S[j, 4], S[j, 5])  # Ṡ_ω
+        c0, c1, c2 = _cross(w0, w1, w2, x[0], x[1], x[2])
+        d0, d1, d2 = _cross(S[j, 3], S[j, 4], S[j, 5], r0, r1, r2)
+        Jdot[0, j], Jdot[1, j], Jdot[2, j] = a0 + b0 + c0 + d0, a1 + b1 + c1 + d1, a2 + b2 + c2 + d2
+        Jdot[3, j], Jdot[4, j], Jdot[5, j] = w0, w1, w2
+
+
+@_kernel
+def coriolis_matrix(chain, q, dq, work, C):
+    """``C`` (n, n): the Christoffel-consistent Coriolis matrix ``C(q, q̇)``, ``C q̇`` the RNEA's velocity
+    terms and ``Ṁ − 2C`` skew (:func:`_coriolis`: column j is ``¼ [b(q̇ + e_j) − b(q̇ − e_j)]``)."""
+    _placements(chain, q, work)
+    _world_inertias(chain, work)
+    _motion(dq, work.zero, work)
+    _coriolis(chain, work, C)
+
+
+@_kernel
+def tip_jacobian_derivative(chain, q, dq, work, Jdot):
+    """``Jdot`` (6, n): the time derivative of the tip Jacobian along ``q̇`` (LOCAL_WORLD_ALIGNED,
+    :func:`_jacobian_derivative`); ``Jdot @ dq`` is :func:`tip_acceleration_bias`'s ``J̇ q̇``."""
+    _placements(chain, q, work)
+    _motion(dq, work.zero, work)
+    _jacobian_derivative(work, Jdot)
+
+
+@_kernel
+def controller_terms(chain, q, dq, gravity, work, M, C, g, J, Jdot, tip_acc):
+    """Everything the controller needs of one arm, on one forward kinematics and one velocity pass:
+    ``M`` (n, n) by CRBA, the Christoffel ``C`` (n, n) (:func:`coriolis_matrix`), ``g`` (n,), the tip
+    Jacobian ``J`` (6, n), its derivative ``Jdot`` (6, n) (:func:`tip_jacobian_derivative`) and
+    ``tip_acc = J̇ q̇`` (6,) (:func:`tip_acceleration_bias`)."""
+    _placements(chain, q, work)
+    _jacobian(work, J)
+    _world_inertias(chain, work)
+    _composite(chain, work)
+    _mass_matrix(chain, work, M)
+    _gravity(work, gravity, g)
+    _motion(dq, work.zero, work)
+    _tip_bias(work, tip_acc)
+    _coriolis(chain, work, C)
+    _jacobian_derivative(work, Jdot)
+
+
 @_kernel
 def forward_kinematics_lanes(chain, q, work, R, p, tip_R, tip_p):
     """:func:`forward_kinematics` for each state ``q[b]`` (B, n): ``R`` (B, n, 3, 3), ``p`` (B, n, 3),
@@ -437,3 +557,11 @@ def arm_terms_lanes(chain, q, dq, gravity, work, M, bias, g, J, Jdot_qdot):
     ``J`` (B, 6, n), ``Jdot_qdot`` (B, 6)."""
     for b in range(q.shape[0]):
         arm_terms(chain, q[b], dq[b], gravity, work, M[b], bias[b], g[b], J[b], Jdot_qdot[b])
+
+
+@_kernel
+def controller_terms_lanes(chain, q, dq, gravity, work, M, C, g, J, Jdot, tip_acc):
+    """:func:`controller_terms` for each state ``(q[b], dq[b])`` (B, n): ``M``, ``C`` (B, n, n), ``g`` (B, n),
+    ``J``, ``Jdot`` (B, 6, n), ``tip_acc`` (B, 6)."""
+    for b in range(q.shape[0]):
+        controller_terms(chain, q[b], dq[b], gravity, work, M[b], C[b], g[b], J[b], Jdot[b], tip_acc[b])
