@@ -617,7 +617,7 @@ class Experiment:
     @property
     def engine(self) -> str:
         """The engine that runs this experiment: :func:`coopmanip.simulation.choose_engine`."""
-        return choose_engine(self.truth, self.controller)
+        return choose_engine(self.truth, self.controller, disturbance=self.plant.disturbance, switch=self.switch)
 
 
 def design_inputs(scenario: Scenario) -> str:
