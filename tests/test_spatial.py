@@ -369,14 +369,13 @@ def test_commanded_squeeze_in_closed_loop(which, two, three):
     np.testing.assert_allclose(traj.lam[1:], np.broadcast_to(desired, traj.lam[1:].shape), atol=0.03)
 
 
-def test_compiled_paths_refuse_spatial_systems(two):
-    """The compiled kernels model planar analytic arms; a spatial system gets a message, not a crash."""
+def test_the_planar_compiled_controller_refuses_spatial_systems(two):
+    """The planar lane kernels model planar analytic arms; a spatial system gets a message, not a crash (its
+    compiled engine is :mod:`coopmanip.controllers.spatial_loop`, ``tests/test_spatial_loop.py``)."""
     from coopmanip.controllers.compiled import CompiledController
 
     ctl = CooperativeController(two, box_task(), ComputedTorqueLaw(np.full(6, 100.0), np.full(6, 20.0)), None,
                                 dt=1e-3)
-    with pytest.raises(ValueError, match=r"engine='compiled'.*use engine='reference'"):
-        simulate(Plant(two), ctl, 0.01, engine="compiled")
     with pytest.raises(ValueError, match=r"CompiledController: .* planar analytic arms"):
         CompiledController(ctl)
 

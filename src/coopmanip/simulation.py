@@ -416,7 +416,7 @@ def _word_stop(plant, controller, switch, rec, w, pw, stop, reference) -> None:
 
     status, k, period = (int(v) for v in stop)
     dt = controller.dt
-    t = k * dt
+    t = float(w.clock[0])  # the plant's time (the sum of its substeps)
     if status in (STOP_CONTROLLER, STOP_PARTITION):
         law = switch.after if switch is not None and k >= switch.step(dt) else controller
         m = controller.system.m

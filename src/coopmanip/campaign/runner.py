@@ -259,11 +259,14 @@ def campaign_inputs(scenario) -> CampaignInputs:
 
 
 def uses_batched_kernel(inputs: CampaignInputs) -> bool:
-    """Whether the batched compiled kernel models the campaign: planar analytic arms on a straight-line
-    task (:func:`coopmanip.simulation.choose_engine`); else the per-sample path (:mod:`coopmanip.campaign.spatial`)."""
+    """Whether the batched lane kernels model the campaign: the compiled engine
+    (:func:`coopmanip.simulation.choose_engine`) for planar analytic arms; else the per-sample path
+    (:mod:`coopmanip.campaign.spatial`, each sample by :func:`~coopmanip.simulation.simulate` on the engine the
+    same rule picks: the compiled spatial loop for URDF arms)."""
+    from coopmanip.model.system import is_analytic_planar
     from coopmanip.simulation import choose_engine
 
-    return choose_engine(inputs.system, inputs.controller) == "compiled"
+    return is_analytic_planar(inputs.system) and choose_engine(inputs.system, inputs.controller) == "compiled"
 
 
 def _job(inputs: CampaignInputs, uncertainty: UncertaintySpec, seed: int):

@@ -440,7 +440,7 @@ def run_sample_chunk(job: SampleJob, start: int, stop: int) -> pa.Table:
         try:
             traj = simulate(perturbed_plant(job, row), job.controller, job.steps * job.dt,
                             sensors=SensorNoise(q=q, dq=dq, h=h), sensor_model=job.sensor_model,
-                            seed=int(row["noise_seed"]), engine="reference", switch=sample_switch(job, row, recoveries))
+                            seed=int(row["noise_seed"]), switch=sample_switch(job, row, recoveries))
         except SimulationError as err:
             status, t_fail = _failure(err)
             cols["status"].append(status)

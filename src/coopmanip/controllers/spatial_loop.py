@@ -143,6 +143,7 @@ class LoopWork(NamedTuple):
     h_m: np.ndarray  # (m, 6)
     integral: np.ndarray  # the squeeze integral in force (before the step that stopped)
     tau_held: np.ndarray  # (6m,) the torque held when the run stopped
+    clock: np.ndarray  # (1,) the plant's time when the run stopped (its substeps' sum, as the plant keeps it)
 
 
 def loop_work(m: int, n_integral: int) -> LoopWork:
@@ -152,7 +153,7 @@ def loop_work(m: int, n_integral: int) -> LoopWork:
                     Jdot=z((m, 6, 6)), tip_acc=z((m, 6)), J_terms=z((m, 6, 6)), B=z((m, 6, 6)), Bdot_dx=z((m, 6)),
                     D=z((m, 6, 6)), Mbar=z((6, 6)), Cbar=z((6, 6)), gbar=z(6), M_o=z((6, 6)), bias_o=z(6),
                     W=z((6, 6)), q_m=z(6 * m), dq_m=z(6 * m), h_m=z((m, 6)), integral=z(max(n_integral, 1)),
-                    tau_held=z(6 * m))
+                    tau_held=z(6 * m), clock=z(1))
 
 
 def loop_law_refusal(controller) -> str | None:
@@ -460,6 +461,7 @@ def closed_loop(pm, pw, cm, cw, first, second, w, run, x0, q0, dq0, rec, stop) -
         _disturbance(run, t_state, dist)
         for j in range(n_q):
             applied[j] += dist[j]
+        w.clock[0] = t_state
         if not _wrenches(pm, pw, x, v, pw.q, pw.dq, pw.J, applied, h_prev):
             stop[0], stop[1], stop[2] = STOP_PLANT, k, -1
             return
@@ -540,6 +542,7 @@ def closed_loop(pm, pw, cm, cw, first, second, w, run, x0, q0, dq0, rec, stop) -
             stop[0], stop[1], stop[2] = STOP_PLANT, k, period
             return
         t_state = t
+        w.clock[0] = t_state
         top = 0.0
         for a in range(6):
             x[a], v[a] = pw.rk[0, a], pw.rk[1, a]
