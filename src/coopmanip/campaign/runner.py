@@ -36,13 +36,14 @@ order chunks finish in.
 
 **Two paths.** Planar analytic arms on a straight-line task run on the batched compiled
 kernel above (in blocks of lanes); every other system (arms from URDF, spatial systems, waypoint paths) runs
-one sample at a time on the numpy reference engine
-(:mod:`coopmanip.campaign.spatial`, :func:`uses_batched_kernel`), with the same folder,
-chunks, manifest, resume and determinism.
+one sample at a time (:mod:`coopmanip.campaign.spatial`, :func:`uses_batched_kernel`) on the engine
+:func:`coopmanip.simulation.choose_engine` picks for it (the compiled spatial loop for URDF arms), with the
+same folder, chunks, manifest, resume and determinism.
 
-**Where it runs.** By default (no ``scheduler``, or ``scheduler="inline"``) the batched path runs in this
-process: chunks on a pool of threads (``workers`` of them, default every core), since the compiled loop
-releases the GIL; nothing to set up, nothing to start. The per-sample path holds the GIL: it starts a
+**Where it runs.** By default (no ``scheduler``, or ``scheduler="inline"``) a campaign on a compiled engine
+(:func:`runs_compiled`) runs in this process: chunks on a pool of threads (``workers`` of them, default every
+core), since the compiled loops release the GIL; nothing to set up, nothing to start. Samples on the reference
+engine hold the GIL: they start a
 local Dask cluster of ``workers`` worker processes (default one per core; one thread each), spawned
 ignoring SIGINT (the command ends them), with their scratch folders in a temporary folder removed at the
 end and the scheduler's HTTP server on a free port. ``"tcp://host:port"`` uses a running Dask cluster
@@ -163,6 +164,7 @@ __all__ = [
     "base_fault",
     "read_results",
     "uses_batched_kernel",
+    "runs_compiled",
     "horizon_steps",
 ]
 
@@ -267,6 +269,15 @@ def uses_batched_kernel(inputs: CampaignInputs) -> bool:
     from coopmanip.simulation import choose_engine
 
     return is_analytic_planar(inputs.system) and choose_engine(inputs.system, inputs.controller) == "compiled"
+
+
+def runs_compiled(inputs: CampaignInputs) -> bool:
+    """Whether the campaign's samples run on a compiled engine (:func:`coopmanip.simulation.choose_engine`): the
+    batched lanes (:func:`uses_batched_kernel`) or, sample by sample, the compiled spatial loop. Both release
+    the GIL, so they run on threads in this process; the reference engine holds it and runs on processes."""
+    from coopmanip.simulation import choose_engine
+
+    return uses_batched_kernel(inputs) or choose_engine(inputs.system, inputs.controller) == "compiled"
 
 
 def _job(inputs: CampaignInputs, uncertainty: UncertaintySpec, seed: int):
@@ -895,12 +906,13 @@ def _run_chunk_retried(run_one: Callable, job, c: int, a: int, b: int, retries: 
 
 
 def _execute_in_process(job, todo: list[tuple[int, int, int]], retries: int,
-                        on_done: Callable[[int, int, int, pa.Table], None], run_one: Callable) -> None:
+                        on_done: Callable[[int, int, int, pa.Table], None], run_one: Callable,
+                        threads: int | None = None) -> None:
     """Chunks on a pool of threads in this process (the compiled loop releases the GIL).
 
     Up to one chunk per core at a time, each running its blocks on its share of the cores;
     a chunk's table is handed to ``on_done`` (written) in this thread as soon as it is done.
-    The per-sample (numpy) path holds the GIL: its chunks run one after the other.
+    Per-sample chunks (the compiled spatial loop) run one per thread, on ``threads`` threads (default every core).
     """
     from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 
@@ -908,8 +920,8 @@ def _execute_in_process(job, todo: list[tuple[int, int, int]], retries: int,
         cores = job.threads or os.cpu_count() or 1
         width = max(1, min(cores, len(todo)))
         job = dataclasses.replace(job, threads=max(1, cores // width))
-    else:
-        width = 1
+    else:  # samples on the compiled spatial loop: one chunk per thread
+        width = max(1, min(threads or os.cpu_count() or 1, len(todo)))
     pending = list(todo)
     with ThreadPoolExecutor(max_workers=width) as pool:
         running = {}
@@ -928,10 +940,10 @@ def _execute_in_process(job, todo: list[tuple[int, int, int]], retries: int,
 
 
 def _execute(backend, job: ChunkJob, todo: list[tuple[int, int, int]], retries: int,
-             on_done: Callable[[int, int, int, pa.Table], None]) -> None:
+             on_done: Callable[[int, int, int, pa.Table], None], threads: int | None = None) -> None:
     run_one = _chunk_function(job)
     if backend == "inline":
-        _execute_in_process(job, todo, retries, on_done, run_one)
+        _execute_in_process(job, todo, retries, on_done, run_one, threads)
         return
     from distributed import as_completed
 
@@ -1157,10 +1169,10 @@ def run_campaign(
 
         if todo:
             try:
-                with _backend(workers, scheduler, in_process=isinstance(job, ChunkJob)) as backend:
+                with _backend(workers, scheduler, in_process=runs_compiled(inputs)) as backend:
                     if backend == "inline" and workers is not None and isinstance(job, ChunkJob):
                         job = dataclasses.replace(job, threads=int(workers))
-                    _execute(backend, job, todo, int(retries), on_done)
+                    _execute(backend, job, todo, int(retries), on_done, None if workers is None else int(workers))
             except _LostCluster as err:
                 kept = len(chunks) - len(todo) + len(computed)
                 where = f"scheduler {scheduler}" if isinstance(scheduler, str) else "the Dask scheduler"
@@ -1303,7 +1315,7 @@ def run_comparison(
     results: dict[str, CampaignResult] = {}
     with _claim(Path(out_dir)) as out_dir:
         _check_comparison_folder(out_dir, names)
-        with _backend(workers, scheduler, in_process=all(uses_batched_kernel(i) for i in inputs)) as backend:
+        with _backend(workers, scheduler, in_process=all(runs_compiled(i) for i in inputs)) as backend:
             own = {"workers": workers, "scheduler": None} if backend == "inline" and scheduler is None else \
                 {"workers": None, "scheduler": backend}  # in this process: each campaign on its workers' threads
             for name, inp in zip(names, inputs):

@@ -3,7 +3,8 @@
 The batched closed loop (:func:`coopmanip.campaign.runner.chunk_job`, :mod:`coopmanip.kernels`)
 models planar analytic arms on a straight-line task. Everything else (arms from URDF and
 spatial systems, SPEC §5; waypoint paths) runs here, one sample after the other inside a
-chunk, each on the numpy reference engine (:func:`coopmanip.simulation.simulate`), with the
+chunk, each by :func:`coopmanip.simulation.simulate` on the engine its rule picks (the compiled
+spatial loop, :mod:`coopmanip.controllers.spatial_loop`, for six-joint URDF arms), with the
 same chunks, manifest, resume and determinism as the batched path (the runner executes
 both): sample ``i`` depends only on ``(seed, i)``.
 
@@ -421,7 +422,7 @@ def _arrived(job: SampleJob) -> SampleJob:
 
 
 def run_sample_chunk(job: SampleJob, start: int, stop: int) -> pa.Table:
-    """Samples ``start … stop − 1``: draw, perturb, simulate each on the reference engine; one row each.
+    """Samples ``start … stop − 1``: draw, perturb, simulate each (:func:`coopmanip.simulation.simulate`); one row each.
 
     Columns as the batched path's (:mod:`coopmanip.campaign.runner`), the ρ/ν ratios per error
     coordinate of the system (module docstring).
