@@ -390,13 +390,13 @@ def test_a_spatial_campaign_over_faults_runs_and_replays_as_single_runs(tmp_path
         assert case.plant.fault is not None and case.plant.fault.joint == int(r["fault_joint"]) - 1
         assert case.switch is not None and math.isclose(case.switch.time, r["fault_time"] + 0.003)
         traj = simulate(case.plant, inputs.controller, 0.015, sensors=case.sensors, seed=case.noise_seed,
-                        sensor_model=case.sensor_model, switch=case.switch, engine="reference")
+                        sensor_model=case.sensor_model, switch=case.switch)
         from coopmanip.experiments.indexes import performance_indexes
 
         assert performance_indexes(traj.arrays(), t_r=inputs.t_r).L2_x == r["L2_x"]
         healthy = simulate(case.plant.__class__(case.plant.system, disturbance=case.plant.disturbance),
                            inputs.controller, 0.015, sensors=case.sensors, seed=case.noise_seed,
-                           sensor_model=case.sensor_model, engine="reference")
+                           sensor_model=case.sensor_model)
         assert not np.array_equal(healthy.tau, traj.tau)  # the fault took effect
 
 

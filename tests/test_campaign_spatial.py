@@ -120,8 +120,7 @@ def test_spatial_campaign_rows_replay_as_single_runs_and_ignore_chunking(tmp_pat
     manifest = json.loads((tmp_path / "a" / "campaign.json").read_text())
     assert manifest["inputs"]["rho_bound"] == list(SPATIAL_RHO_BOUND) and "grasp_rx" not in manifest["uncertainty"]
     case = sample_case(inputs, spec, 5, 2)
-    traj = simulate(case.plant, inputs.controller, inputs.duration, sensors=case.sensors, seed=case.noise_seed,
-                    engine="reference")
+    traj = simulate(case.plant, inputs.controller, inputs.duration, sensors=case.sensors, seed=case.noise_seed)
     ix = performance_indexes(traj.arrays(), t_r=inputs.t_r)
     assert (ix.L2_x, ix.E_tau, ix.E_h_oS) == (rows[2]["L2_x"], rows[2]["E_tau"], rows[2]["E_h_oS"])
 
