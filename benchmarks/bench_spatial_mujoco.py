@@ -237,6 +237,15 @@ def closed_loop(duration: float) -> dict:
     t0, c0 = time.perf_counter(), time.process_time()
     traj = simulate(plant, ctl, duration, engine="reference")
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    compiled = None
+    try:  # the whole loop in one compiled call (coopmanip.controllers.spatial_loop), where this checkout has it
+        simulate(plant, ctl, 0.01, engine="compiled")
+        t0, c0 = time.perf_counter(), time.process_time()
+        fast = simulate(plant, ctl, duration, engine="compiled")
+        compiled = dict(wall=time.perf_counter() - t0, cpu=time.process_time() - c0,
+                        same=float(np.abs(fast.x_o - traj.x_o).max()))
+    except ValueError:
+        pass
     steps = int(round(duration / DT))
     clock = time.perf_counter
     parts = {name: np.empty(steps) for name in ("plant RK4 step", "plant outputs (sensor wrench, h)",
@@ -274,7 +283,7 @@ def closed_loop(duration: float) -> dict:
         replay[1] += 1
 
     physics = _per_call(step, steps)
-    return dict(wall=wall, cpu=cpu, steps=steps, substeps=plant_step.substeps,
+    return dict(wall=wall, cpu=cpu, steps=steps, substeps=plant_step.substeps, compiled=compiled,
                 error=float(np.abs(traj.x_o - traj.x_o_des).max()),
                 parts={name: _stats(us * 1e6) for name, us in parts.items()},
                 plant=_stats((parts["plant RK4 step"] + parts["plant outputs (sensor wrench, h)"]) * 1e6),
@@ -299,6 +308,16 @@ def report_ours(label: str, res: dict, mj: dict) -> None:
     print(f"  closed loop, simulate(), {loop['steps']} steps of {loop['substeps']} RK4 substeps: {loop['wall']:.2f} s "
           f"wall ({loop['cpu']:.2f} s CPU), "
           f"{loop['wall'] / loop['steps'] * 1e6:.0f} µs per control step; max |x_o − x_o^d| = {loop['error']:.3g}")
+    fast = loop.get("compiled")
+    if fast is not None:
+        us = fast["cpu"] / loop["steps"] * 1e6
+        ctl_us = loop["parts"]["controller step"][0]
+        print(f"  closed loop, simulate(engine='compiled'): {fast['wall']:.2f} s wall ({fast['cpu']:.2f} s CPU), "
+              f"{us:.0f} µs CPU per control step (max |Δx_o| from the reference engine {fast['same']:.1e} m) = "
+              + ", ".join(f"{us / mj_us:.1f}× MuJoCo {name}" for name, mj_us in mj.items()))
+        print("  against MuJoCo stepped with a Python controller (mj_step + this loop's controller step, "
+              f"{ctl_us:.0f} µs, Python): " + ", ".join(f"{us / (mj_us + ctl_us):.2f}× with {name}"
+                                                        for name, mj_us in mj.items()))
     print("  the same loop, each part timed (median / mean µs per control step):")
     for name, (med, mean) in loop["parts"].items():
         print(f"    {name:36s} {med:9.1f} / {mean:9.1f}")

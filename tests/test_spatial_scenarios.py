@@ -82,10 +82,10 @@ def test_spatial_cases_are_listed_with_the_word_spatial():
 
 
 @pytest.mark.parametrize("name", SPATIAL)
-def test_spatial_case_runs_briefly_on_the_reference_engine_and_is_deterministic(name):
+def test_spatial_case_runs_briefly_on_the_compiled_engine_and_is_deterministic(name):
     sc = load_scenario(name, SHORT)
     first, second = run_scenario(sc), run_scenario(sc)
-    assert first.engine == "reference"
+    assert first.engine == "compiled"
     a, b = first.arrays, second.arrays
     assert a["x_o"].shape == (21, 6) and a["h"].shape == (21, 2, 6) and a["h_oS"].shape == (21, 12)
     for key in a:
@@ -120,7 +120,7 @@ def test_build_applies_the_parameter_error_to_the_urdf_text_and_scales_the_distu
         np.testing.assert_allclose(masses(truth.urdf), 1.1 * np.array(masses(nominal.urdf)), rtol=1e-15)
         assert truth.viscous == (SPATIAL_VISCOUS,) * 6 and not any(nominal.viscous)
     assert exp.truth.obj.mass == pytest.approx(1.2 * 1.5, rel=1e-15)
-    assert isinstance(exp.task, WaypointTask) and exp.engine == "reference"
+    assert isinstance(exp.task, WaypointTask) and exp.engine == "compiled"
     # disturbance: 1 % of the URDF effort limits (UR5e: 150 N m joints 1–3, 28 N m 4–6) × the paper's pattern
     efforts = joint_efforts(bundled_urdf("ur5e"), exp.nominal.arms[0].joints)
     np.testing.assert_array_equal(efforts, [150, 150, 150, 28, 28, 28])

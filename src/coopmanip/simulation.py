@@ -233,7 +233,8 @@ def simulate(
 
     ``engine=None`` (default) picks the engine by :func:`choose_engine`. ``"compiled"`` runs plant
     and controller in compiled code (:mod:`coopmanip.kernels`: planar analytic arms on a
-    straight-line task; anything else is refused, naming why); ``"reference"`` runs the plant and
+    straight-line task; :mod:`coopmanip.controllers.spatial_loop`: a spatial object held by six-joint URDF
+    arms, any task; anything else is refused, naming why); ``"reference"`` runs the plant and
     the controller step by step: the numpy modules (slow, the readable oracle), or, for a
     spatial object held by URDF arms, the same equations through Pinocchio and the
     compiled chain algebra of :mod:`coopmanip.model.spatial_chain` (tested against the
