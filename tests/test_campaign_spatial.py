@@ -147,12 +147,12 @@ def test_planar_grasp_offsets_are_refused_for_a_spatial_campaign(tmp_path, input
 
 
 @pytest.mark.slow
-def test_cli_spatial_campaign_on_dask_matches_the_inline_one(tmp_path, capsys):
+def test_cli_spatial_campaign_on_two_threads_matches_the_inline_one(tmp_path, capsys):
     from coopmanip.campaign.cli import main
 
     common = ["campaign", "ur5e-full-game", "--samples", "2", "--chunk-size", "1", "--set", "simulation.duration=0.015",
               "--set", "uncertainty.link_mass.high=1.3", "-q"]
-    assert main([*common, "--workers", "2", "--out", str(tmp_path / "dask")]) == 0
+    assert main([*common, "--workers", "2", "--out", str(tmp_path / "dask")]) == 0  # two threads, this process
     assert main([*common, "--scheduler", "inline", "--out", str(tmp_path / "inline")]) == 0
     capsys.readouterr()
     dask, inline = (pq.read_table(tmp_path / d / "results.parquet") for d in ("dask", "inline"))
