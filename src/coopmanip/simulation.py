@@ -384,6 +384,8 @@ def _simulate_spatial_compiled(plant, controller, steps, sensors, sensor_model, 
         from coopmanip.controllers.faults import carry_map
 
         carry = carry_map(controller, switch.after)
+    x0 = np.ascontiguousarray(x_d[0])
+    start = plant.initial_state(x0)
     run = LoopRun(
         steps=int(steps), substeps=int(plant.substeps), max_speed=float(plant.max_speed), x_d=x_d, dx_d=dx_d,
         ddx_d=ddx_d, noise_q=nz_q, noise_dq=nz_dq, noise_h=nz_h, encoder_step=float(step_q), alpha_v=float(alpha_v),
@@ -391,15 +393,14 @@ def _simulate_spatial_compiled(plant, controller, steps, sensors, sensor_model, 
         limit=np.ascontiguousarray(limit, dtype=float), deadzone=np.ascontiguousarray(deadzone, dtype=float),
         fault_joint=-1 if fault is None else int(fault.joint),
         fault_step=NEVER if fault is None else first_control_step(fault.time, dt),
-        switch_step=NEVER if switch is None else switch.step(dt), carry=carry)
-    x0 = np.ascontiguousarray(x_d[0])
-    start = plant.initial_state(x0)
+        switch_step=NEVER if switch is None else switch.step(dt), carry=carry, x0=x0,
+        q0=np.ascontiguousarray(start.q, dtype=float), dq0=np.ascontiguousarray(start.dq, dtype=float))
     lam_columns = _lam_columns(controller, switch)
     rec = loop_recording(steps, m, lam_columns)
     w = loop_work(m, max(len(controller.controlled), len(switch.after.controlled) if switch else 0))
     stop, pw = np.zeros(3, np.int64), plant_work(m)
-    closed_loop(plant_model(system), pw, plant_model(controller.system), plant_work(m), first, second, w, run, x0,
-                np.ascontiguousarray(start.q, dtype=float), np.ascontiguousarray(start.dq, dtype=float), rec, stop)
+    closed_loop(plant_model(system), pw, plant_model(controller.system), plant_work(m), first, second, w, run, rec,
+                stop)
     status, k = int(stop[0]), int(stop[1])
     if status != STOP_OK:
         _word_stop(plant, controller, switch, rec, w, pw, stop, (x_d[k], dx_d[k], ddx_d[k]))

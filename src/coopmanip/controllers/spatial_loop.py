@@ -115,6 +115,9 @@ class LoopRun(NamedTuple):
     fault_step: int
     switch_step: int  # the control step at which the second law acts (a large number: never)
     carry: np.ndarray  # (k_after,) int64: the second law's integral from the first's (−1: zero)
+    x0: np.ndarray  # (6,) the start pose (at rest)
+    q0: np.ndarray  # (6m,) the joints there, and their rates
+    dq0: np.ndarray
 
 
 class LoopWork(NamedTuple):
@@ -141,6 +144,10 @@ class LoopWork(NamedTuple):
     q_m: np.ndarray  # (6m,) the last measurement
     dq_m: np.ndarray
     h_m: np.ndarray  # (m, 6)
+    x_m: np.ndarray  # (6,) the object state estimated from the encoders
+    dx_m: np.ndarray
+    tau: np.ndarray  # (6m,) the commanded torque
+    lam: np.ndarray  # the measured controlled squeeze components
     integral: np.ndarray  # the squeeze integral in force (before the step that stopped)
     tau_held: np.ndarray  # (6m,) the torque held when the run stopped
     clock: np.ndarray  # (1,) the plant's time when the run stopped (its substeps' sum, as the plant keeps it)
@@ -152,7 +159,8 @@ def loop_work(m: int, n_integral: int) -> LoopWork:
     return LoopWork(q=z(6 * m), dq=z(6 * m), J=z((m, 6, 6)), M=z((m, 6, 6)), C=z((m, 6, 6)), g=z((m, 6)),
                     Jdot=z((m, 6, 6)), tip_acc=z((m, 6)), J_terms=z((m, 6, 6)), B=z((m, 6, 6)), Bdot_dx=z((m, 6)),
                     D=z((m, 6, 6)), Mbar=z((6, 6)), Cbar=z((6, 6)), gbar=z(6), M_o=z((6, 6)), bias_o=z(6),
-                    W=z((6, 6)), q_m=z(6 * m), dq_m=z(6 * m), h_m=z((m, 6)), integral=z(max(n_integral, 1)),
+                    W=z((6, 6)), q_m=z(6 * m), dq_m=z(6 * m), h_m=z((m, 6)), x_m=z(6), dx_m=z(6), tau=z(6 * m),
+                    lam=z(max(n_integral, 1)), integral=z(max(n_integral, 1)),
                     tau_held=z(6 * m), clock=z(1))
 
 
@@ -286,12 +294,13 @@ def law_acceleration(law, e, de, ddx_d, Mbar, Cbar, ddx_c) -> bool:
 
 
 @njit(**_OPTS)
-def control_step(model, pw, law, w, k, q_m, dq_m, h_m, x_d, dx_d, ddx_d, integral, tau, lam, x_o, dx_o) -> int:
+def control_step(model, pw, law, w, x_d, dx_d, ddx_d, integral) -> int:
     """One control instant of ``law`` on the nominal ``model`` (a :class:`~coopmanip.model.chain_step.PlantModel`,
-    scratch ``pw``, ``w``): the torque into ``tau``, the integral advanced in place, the measured squeeze into
-    ``lam``, the estimated object state into ``x_o``, ``dx_o``. Returns :data:`STOP_OK`,
-    :data:`STOP_CONTROLLER` or :data:`STOP_PARTITION`."""
+    scratch ``pw``) from the measurement ``w.q_m``, ``w.dq_m``, ``w.h_m``: the torque into ``w.tau``, the
+    integral advanced in place, the measured squeeze into ``w.lam``, the estimated object state into ``w.x_m``,
+    ``w.dx_m``. Returns :data:`STOP_OK`, :data:`STOP_CONTROLLER` or :data:`STOP_PARTITION`."""
     m = model.r_body.shape[0]
+    q_m, dq_m, h_m, tau, lam, x_o, dx_o = w.q_m, w.dq_m, w.h_m, w.tau, w.lam, w.x_m, w.dx_m
     arm0 = pw.arms[0]
     tip_jacobian(model.chains[0], q_m[0:6], arm0, w.J[0])
     if not object_from_tip(arm0.tip_R, arm0.tip_p, w.J[0], dq_m[0:6], model.r_body[0], model.R_grasp[0], x_o, dx_o):
@@ -426,8 +435,8 @@ def _squeeze_part(x, r_body, h, out) -> None:
 
 
 @njit(**_OPTS, nogil=True)
-def closed_loop(pm, pw, cm, cw, first, second, w, run, x0, q0, dq0, rec, stop) -> None:
-    """The run (module docstring) from ``x0`` at rest with the joints ``q0``, ``dq0``: the true system ``pm``
+def closed_loop(pm, pw, cm, cw, first, second, w, run, rec, stop) -> None:
+    """The run (module docstring) from ``run.x0`` at rest with the joints ``run.q0``, ``run.dq0``: the true system ``pm``
     (scratch ``pw``), the nominal ``cm`` (``cw``), the laws ``first`` and, from ``run.switch_step``, ``second``.
 
     ``stop`` (3,) int64 ← the status (``STOP_*``), the control step and the plant's ``PERIOD_*`` status. On a
@@ -436,19 +445,18 @@ def closed_loop(pm, pw, cm, cw, first, second, w, run, x0, q0, dq0, rec, stop) -
     S = run.substeps
     dt = first.dt
     hs = dt / S
-    x, v = x0.copy(), np.zeros(6)
+    x, v = run.x0.copy(), np.zeros(6)
     for j in range(n_q):
-        pw.q[j], pw.dq[j] = q0[j], dq0[j]
+        pw.q[j], pw.dq[j] = run.q0[j], run.dq0[j]
     known = False
     t_state = 0.0
-    tau_held, tau_cmd, applied = np.zeros(n_q), np.zeros(n_q), np.zeros(n_q)
+    tau_held, applied, tau_cmd, lam, x_m, dx_m = np.zeros(n_q), np.zeros(n_q), w.tau, w.lam, w.x_m, w.dx_m
     dist, h_prev, h_now = np.zeros(n_q), np.zeros((m, 6)), np.zeros((m, 6))
     stage_tau = np.zeros((2 * S + 1, n_q))
     q_prev, dq_f, h_f = np.zeros(n_q), np.zeros(n_q), np.zeros(n_q)
     int1 = np.zeros(max(first.controlled.shape[0], 1))
     int2 = np.zeros(max(second.controlled.shape[0], 1))
-    lam = np.zeros(max(first.controlled.shape[0], second.controlled.shape[0], 1))
-    x_m, dx_m, hs_buf = np.zeros(6), np.zeros(6), np.zeros(n_q)
+    hs_buf = np.zeros(n_q)
     stop[0], stop[1], stop[2] = STOP_OK, 0, 0
     step_q, av, ah = run.encoder_step, run.alpha_v, run.alpha_h
     for k in range(run.steps + 1):
@@ -487,8 +495,7 @@ def closed_loop(pm, pw, cm, cw, first, second, w, run, x0, q0, dq0, rec, stop) -
         integral = int2 if after else int1
         for a in range(integral.shape[0]):
             w.integral[a] = integral[a]
-        status = control_step(cm, cw, law, w, k, w.q_m, w.dq_m, w.h_m, run.x_d[k], run.dx_d[k], run.ddx_d[k],
-                              integral, tau_cmd, lam, x_m, dx_m)
+        status = control_step(cm, cw, law, w, run.x_d[k], run.dx_d[k], run.ddx_d[k], integral)
         if status != STOP_OK:
             stop[0], stop[1] = status, k
             return
