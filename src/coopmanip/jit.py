@@ -7,8 +7,9 @@ that a compilation is starting, and only then: it listens to numba's ``numba:com
 event, which numba fires on a cache miss, never on a load from the cache. Each command
 compiles only the kernels it calls: a planar run the closed loop of
 :mod:`coopmanip.kernels`, a spatial run the chain of
-:mod:`coopmanip.model.chain_kernels` and :mod:`coopmanip.controllers.spatial_kernels`
-(their modules are imported only for spatial systems).
+:mod:`coopmanip.model.chain_kernels`, the rigid-body kernels and the compiled spatial loop of
+:mod:`coopmanip.controllers.spatial_loop` (their modules are imported only for spatial systems;
+a spatial run's first compile took 136 s of CPU, 227 s of wall time at a load average of 3).
 """
 
 from __future__ import annotations
@@ -21,8 +22,9 @@ __all__ = ["COMPILE_SECONDS", "compile_seconds", "compile_notice"]
 #: Seconds the first compilation of each kernel family takes on a 2-core machine (about twice that
 #: under load), by the module prefix of the first kernel compiled; measured with
 #: ``benchmarks/bench_startup.py --cold``.
-COMPILE_SECONDS = (("coopmanip.kernels", 90), ("coopmanip.model.chain_kernels", 60),
-                   ("coopmanip.controllers.spatial_kernels", 60))
+COMPILE_SECONDS = (("coopmanip.kernels", 90), ("coopmanip.model.chain_kernels", 150),
+                   ("coopmanip.model.rigid_body", 150), ("coopmanip.model.chain_step", 150),
+                   ("coopmanip.controllers.spatial_kernels", 150), ("coopmanip.controllers.spatial_loop", 150))
 
 
 def compile_seconds(module: str) -> int | None:
