@@ -120,8 +120,7 @@ def test_spatial_campaign_rows_replay_as_single_runs_and_ignore_chunking(tmp_pat
     manifest = json.loads((tmp_path / "a" / "campaign.json").read_text())
     assert manifest["inputs"]["rho_bound"] == list(SPATIAL_RHO_BOUND) and "grasp_rx" not in manifest["uncertainty"]
     case = sample_case(inputs, spec, 5, 2)
-    traj = simulate(case.plant, inputs.controller, inputs.duration, sensors=case.sensors, seed=case.noise_seed,
-                    engine="reference")
+    traj = simulate(case.plant, inputs.controller, inputs.duration, sensors=case.sensors, seed=case.noise_seed)
     ix = performance_indexes(traj.arrays(), t_r=inputs.t_r)
     assert (ix.L2_x, ix.E_tau, ix.E_h_oS) == (rows[2]["L2_x"], rows[2]["E_tau"], rows[2]["E_h_oS"])
 
@@ -148,12 +147,12 @@ def test_planar_grasp_offsets_are_refused_for_a_spatial_campaign(tmp_path, input
 
 
 @pytest.mark.slow
-def test_cli_spatial_campaign_on_dask_matches_the_inline_one(tmp_path, capsys):
+def test_cli_spatial_campaign_on_two_threads_matches_the_inline_one(tmp_path, capsys):
     from coopmanip.campaign.cli import main
 
     common = ["campaign", "ur5e-full-game", "--samples", "2", "--chunk-size", "1", "--set", "simulation.duration=0.015",
               "--set", "uncertainty.link_mass.high=1.3", "-q"]
-    assert main([*common, "--workers", "2", "--out", str(tmp_path / "dask")]) == 0
+    assert main([*common, "--workers", "2", "--out", str(tmp_path / "dask")]) == 0  # two threads, this process
     assert main([*common, "--scheduler", "inline", "--out", str(tmp_path / "inline")]) == 0
     capsys.readouterr()
     dask, inline = (pq.read_table(tmp_path / d / "results.parquet") for d in ("dask", "inline"))
