@@ -129,7 +129,7 @@ def test_compiled_loop_stops_where_the_reference_engine_stops_with_its_message(t
     ctl = CooperativeController(two, far, ComputedTorqueLaw(np.full(6, 400.0), np.full(6, 40.0)), None, dt=1e-3)
     errors = []
     for engine in ("compiled", "reference"):
-        with pytest.raises(Exception) as info:
+        with pytest.raises(SimulationError) as info:
             simulate(Plant(two, substeps=1), ctl, duration, engine=engine)
         errors.append(info.value)
     assert type(errors[0]) is type(errors[1])
