@@ -33,7 +33,10 @@ median is the cost without the other jobs' interruptions):
 * coopmanip: the plant's RK4 step under the same torque (the box then stays at rest, so its
   inverse kinematics converge at once); the closed loop of the bundled example (computed torque,
   squeeze law, friction and a parameter error in the plant, the 5 s ``box_task``):
-  ``simulate(..., engine="reference")``'s wall and CPU time, then the same loop written out with
+  ``simulate(..., engine="reference")``'s wall and CPU time, ``simulate(..., engine="compiled")``'s (the
+  whole loop in one compiled call, :mod:`coopmanip.controllers.spatial_loop`) with its ratios to
+  ``mj_step`` alone and to ``mj_step`` plus the same controller step in Python (what a user of MuJoCo
+  would run), then the reference loop written out with
   plant step, plant outputs and controller step timed call by call, then physics only: a fresh
   plant stepped along the same motion with the loop's torques (what ``mj_step`` is compared with);
 * with ``--baseline SRC``, the coopmanip at ``SRC`` (e.g. the starting commit's ``src/``) the same
