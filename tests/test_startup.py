@@ -196,6 +196,7 @@ def test_a_planar_run_without_figures_loads_neither_spatial_kernels_nor_solvers_
     """, tmp_path)
     assert not {m for m in HEAVY if m in loaded}
     assert "coopmanip.kernels.loop" in loaded  # the planar closed loop is what it ran
+    assert "coopmanip.synthesis.lpv" not in loaded  # a game-theory design loads no quasi-LPV synthesis
 
 
 # --- one design per case in a reproduction -----------------------------------------------------

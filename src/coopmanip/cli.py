@@ -135,7 +135,7 @@ def _compile_notice(args) -> contextlib.AbstractContextManager:
 
 def _synthesis_status(scenario, quiet: bool) -> None:
     if scenario.controller.kind == "lpv":
-        from coopmanip.synthesis.cache import default_cache_dir
+        from coopmanip.files import default_cache_dir
 
         _status(f"{scenario.name}: synthesising the quasi-LPV law (up to a minute; cached in "
                 f"{default_cache_dir()})", quiet)

@@ -42,11 +42,19 @@ except ImportError:  # pragma: no cover  (Windows)
 __all__ = ["atomic_file", "write_bytes_atomic", "Terminated", "sigterm_unwinds", "terminated", "check_terminated",
            "Busy", "claimed", "remove_stale_files", "sibling_name",
            "plain_name", "PLAIN_NAME", "OUTPUT_RECORD", "OUTPUT_RECORD_FORMAT", "record_output", "add_to_record",
-           "foreign_entry"]
+           "foreign_entry", "default_cache_dir"]
 
 #: A name that may become a file or folder name: letters, digits, ``_ . + -`` and inner spaces, at most 100
 #: characters, not starting with a dot or a space (no separators, no ``..``, nothing hidden).
 PLAIN_NAME = re.compile(r"[^\W][\w.+ -]{0,99}")
+
+
+def default_cache_dir() -> Path:
+    """The cache folder of the synthesis and of the task-path check: ``$COOPMANIP_CACHE``, else
+    ``~/.cache/coopmanip`` (here, not in :mod:`coopmanip.synthesis.cache`, so that a run without a quasi-LPV
+    design finds it without loading the LPV synthesis)."""
+    env = os.environ.get("COOPMANIP_CACHE")
+    return Path(env).expanduser() if env else Path.home() / ".cache" / "coopmanip"
 
 
 def plain_name(name: str) -> bool:

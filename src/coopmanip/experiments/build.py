@@ -585,9 +585,9 @@ def build_design(scenario: Scenario, *, cache_dir: Path | None = None) -> Design
 
     Raises :class:`TaskPathError`, :class:`ScenarioError` or ``SynthesisError`` with a
     message naming what to change. The path check and the quasi-LPV synthesis are cached in
-    ``cache_dir`` (default :func:`coopmanip.synthesis.cache.default_cache_dir`).
+    ``cache_dir`` (default :func:`coopmanip.files.default_cache_dir`).
     """
-    from coopmanip.synthesis.cache import default_cache_dir
+    from coopmanip.files import default_cache_dir
 
     nominal = nominal_system(scenario)
     task = build_task(scenario)

@@ -16,7 +16,7 @@ algorithm is a miss, never a stale answer. A system with a field that has no can
 form is not cached (checked every time).
 
 **Entry.** ``path-KEY.json`` in the synthesis cache folder
-(:func:`coopmanip.synthesis.cache.default_cache_dir`): plain JSON, the key, the result (the
+(:func:`coopmanip.files.default_cache_dir`): plain JSON, the key, the result (the
 :class:`~coopmanip.experiments.build.PathCheck` fields, or the refusal's message) and a
 SHA-256 ``digest`` over both. An entry whose digest or key does not match is ignored and
 rewritten. Written atomically (:mod:`coopmanip.files`); a folder that cannot be written is

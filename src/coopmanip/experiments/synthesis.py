@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import ClassVar, Literal, Union
+from typing import TYPE_CHECKING, ClassVar, Literal, Union
 
 import numpy as np
 
@@ -43,8 +43,10 @@ from coopmanip.model.arm import KinematicsError
 from coopmanip.model.system import CooperativeSystem
 from coopmanip.synthesis.errors import SynthesisError
 from coopmanip.synthesis.game import GameTheorySolution
-from coopmanip.synthesis.lpv import LpvSynthesis
 from coopmanip.task import QuinticTask
+
+if TYPE_CHECKING:  # a run of another design does not load the LPV synthesis
+    from coopmanip.synthesis.lpv import LpvSynthesis
 
 __all__ = [
     "GameTheoryRecord",
@@ -283,7 +285,7 @@ def lpv_design(spec: LpvSpec, nominal: CooperativeSystem, task: QuinticTask, *,
     [I_n; 0]``, ``C2 = 0`` and ``C1 = diag(velocity_weight, position_weight)`` (default
     ``I_2n``, paper §6.1; weighted, solved in the coordinates of :func:`lpv_weights`),
     cached in ``cache_dir``
-    (default :func:`coopmanip.synthesis.cache.default_cache_dir`). Raises
+    (default :func:`coopmanip.files.default_cache_dir`). Raises
     :class:`ScenarioError` naming the field for a schedule, bounds or a pitch range the
     system cannot take, and :class:`coopmanip.synthesis.errors.SynthesisError` when no
     design exists.
@@ -398,7 +400,7 @@ def synthesize(
     Game theory: eq. (27) in closed form. Quasi-LPV: :func:`lpv_design`, the gridded
     LMIs of eq. (19) for ``A(ρ)`` of eq. (22), ``B1 = B2 = B``, ``C1 = diag(velocity_weight,
     position_weight)`` (default ``I_2n``), ``C2 = 0`` (paper §6.1), cached in ``cache_dir`` (default
-    :func:`coopmanip.synthesis.cache.default_cache_dir`).
+    :func:`coopmanip.files.default_cache_dir`).
     Raises :class:`coopmanip.synthesis.errors.SynthesisError` when no design exists.
     """
     c = scenario.controller

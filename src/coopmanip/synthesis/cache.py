@@ -32,7 +32,6 @@ import hashlib
 import importlib.metadata
 import io
 import json
-import os
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -41,7 +40,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from coopmanip.files import write_bytes_atomic
+from coopmanip.files import default_cache_dir, write_bytes_atomic
 from coopmanip.synthesis.errors import SynthesisError
 from coopmanip.synthesis.lpv import LpvOptions, LpvProblem, LpvSynthesis, lpv_problem, restore
 
@@ -60,12 +59,6 @@ __all__ = [
 #: 2: the whole record is digested, not only the arrays.
 #: 3: the options name the scheduled coordinates; the key names the state dimension.
 CACHE_FORMAT = 3
-
-
-def default_cache_dir() -> Path:
-    """Synthesis cache folder: ``$COOPMANIP_CACHE``, else ``~/.cache/coopmanip``."""
-    env = os.environ.get("COOPMANIP_CACHE")
-    return Path(env).expanduser() if env else Path.home() / ".cache" / "coopmanip"
 
 
 def solver_versions(solver: str) -> dict[str, str]:
