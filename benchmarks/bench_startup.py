@@ -12,6 +12,10 @@ between the trees, so a busy shared machine slows both alike. Reported per run: 
 the command's own process (``reproduce``'s figure workers are children of a fork server and are not counted:
 their share is the figure time the old code spent in its one process), and the load average at the start.
 
+"Warm" includes Python's bytecode: each tree is byte-compiled first (``compileall``, as ``pip install`` does), since
+under ``PYTHONDONTWRITEBYTECODE=1`` a source checkout would otherwise compile coopmanip's modules from source in
+every run (≈ 0.13 s of CPU on a 2-core machine); ``--no-bytecode`` (which deletes the trees' ``.pyc`` files first) measures that case instead.
+
 Targets: warm ``coopmanip reproduce`` ≤ 15 s; warm ``coopmanip run uarm2-full-game --out D --no-figures``
 ≤ 1.5 s. ``--cold`` runs the planar command once with an empty numba cache (``NUMBA_CACHE_DIR``) to measure
 the one-time compilation (and show the compile line).
@@ -58,9 +62,21 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3, help="runs of the planar command per tree (default 3)")
     ap.add_argument("--skip-reproduce", action="store_true", help="only the planar run")
     ap.add_argument("--cold", action="store_true", help="also time one planar run with an empty numba cache")
+    ap.add_argument("--no-bytecode", action="store_true",
+                    help="delete the trees' .pyc files instead of byte-compiling them (under "
+                         "PYTHONDONTWRITEBYTECODE=1 every run then compiles coopmanip's modules from source)")
     args = ap.parse_args()
     trees = {"this checkout": HERE} | ({"baseline": args.baseline.resolve()} if args.baseline else {})
     print(f"machine: {machine()}")
+    for src in trees.values():
+        if args.no_bytecode:  # Python's own cache only: the numba kernels' .nbi/.nbc files stay
+            for pyc in (src / "coopmanip").rglob("__pycache__/*.pyc"):
+                pyc.unlink()
+        else:
+            subprocess.run([sys.executable, "-m", "compileall", "-q", str(src / "coopmanip")], check=True,
+                           stdout=subprocess.DEVNULL)
+    from_source = args.no_bytecode and os.environ.get("PYTHONDONTWRITEBYTECODE")
+    print(f"coopmanip's modules: {'compiled from source in every run' if from_source else 'byte-compiled'}")
     work = Path(tempfile.mkdtemp(prefix="bench-startup-"))
     try:
         run_args = ["run", "uarm2-full-game", "--out", str(work / "run"), "--no-figures", "--force", "-q"]

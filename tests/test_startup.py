@@ -235,3 +235,48 @@ def test_reproduce_designs_each_case_once_for_all_its_variants(monkeypatch):
     assert rep.diagnostics is not None and set(rep.diagnostics.separability) == {
         "L2_x/compensated", "E_tau/compensated", "L2_x/residual", "E_tau/residual"}  # two more runs of the case
     assert made[0] == "uarm2-full-game" and len(made) == len(set(made)), made  # the others' studies alike
+
+
+# --- the console script's exit -----------------------------------------------------------------
+
+_CONSOLE = """
+import atexit, sys, threading, time
+
+
+class Teardown:
+    def __del__(self):
+        print("torn down", flush=True)
+
+
+held = Teardown()  # a module global: freed only by the interpreter's teardown
+atexit.register(lambda: print("atexit handler ran", flush=True))
+if sys.argv[1] == "--with-thread":  # a thread that is not a daemon, still running when the command ends
+    del sys.argv[1]
+    threading.Thread(target=lambda: (time.sleep(1.0), print("thread finished", flush=True))).start()
+sys.argv = ["coopmanip", *sys.argv[1:]]
+from coopmanip.cli import console_main
+console_main()
+"""
+
+
+def _console(tmp_path, *argv: str) -> subprocess.CompletedProcess:
+    (tmp_path / "console.py").write_text(textwrap.dedent(_CONSOLE))
+    env = {"PYTHONPATH": SRC, "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
+    return subprocess.run([sys.executable, str(tmp_path / "console.py"), *argv], capture_output=True, text=True,
+                          env=env, timeout=120)
+
+
+def test_the_console_script_exits_with_the_status_after_the_atexit_handlers_and_skips_the_teardown(tmp_path):
+    done = _console(tmp_path, "list")
+    assert done.returncode == 0, done.stderr
+    assert "uarm2-full-game" in done.stdout and done.stdout.rstrip().endswith("atexit handler ran")
+    assert "torn down" not in done.stdout  # the interpreter's teardown was skipped
+    bad = _console(tmp_path, "run", "no-such-scenario", "--out", str(tmp_path / "out"))
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "unknown scenario" in bad.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_console_script_waits_for_a_running_thread_as_an_ordinary_exit_does(tmp_path):
+    done = _console(tmp_path, "--with-thread", "list")
+    assert done.returncode == 0, done.stderr
+    assert "thread finished" in done.stdout and "atexit handler ran" in done.stdout

@@ -22,7 +22,7 @@ from typing import Iterator, Sequence, TextIO
 import coopmanip
 from coopmanip.files import Terminated, sigterm_unwinds, terminated
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "console_main", "build_parser"]
 
 EXIT_OK, EXIT_FAILED_CASES, EXIT_ERROR = 0, 1, 2
 
@@ -525,5 +525,29 @@ def _terminated(command: str | None = None) -> int:
     return 128 + signal.SIGTERM
 
 
+def console_main() -> typing.NoReturn:
+    """The ``coopmanip`` console script and ``python -m coopmanip.cli``: :func:`main` on ``sys.argv``, then the
+    process ends with its status without the interpreter's teardown.
+
+    The teardown frees every object one at a time (numba's typing tables and the loaded kernels among them):
+    ≈ 0.2–0.3 s of CPU on a 2-core machine, a sixth of a warm planar run, for nothing a finished command needs.
+    What an exit must do is done first: the ``atexit`` handlers (logging, multiprocessing's children, temporary
+    folders) and the flush of stdout and stderr; every file a command writes is closed before it returns. While
+    a thread that is not a daemon is still alive, the ordinary exit joins it instead. (An unexpected error
+    raised with ``COOPMANIP_TRACEBACK`` set leaves the ordinary way, with its traceback.)
+    """
+    import atexit
+    import threading
+
+    status = main()
+    if any(t.is_alive() and not t.daemon for t in threading.enumerate() if t is not threading.main_thread()):
+        sys.exit(status)
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            stream.flush()
+    os._exit(status)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console_main()
