@@ -199,6 +199,35 @@ def test_a_planar_run_without_figures_loads_neither_spatial_kernels_nor_solvers_
     assert "coopmanip.synthesis.lpv" not in loaded  # a game-theory design loads no quasi-LPV synthesis
 
 
+def test_the_figures_module_loads_matplotlib_only_to_draw(tmp_path):
+    """A reproduction hands its figures to worker processes: importing the module that names the jobs does not
+    load matplotlib in the dispatching process; the first figure drawn does."""
+    loaded = _loaded_after(f"""
+        import sys
+        from pathlib import Path
+        import numpy as np
+        from coopmanip.io import figures
+        assert "matplotlib" not in sys.modules
+        t, x = np.linspace(0.0, 1.0, 11), np.zeros((11, 3))
+        figures.object_pose_figure({{"t": t, "x_o": x, "x_o_des": x}}, Path({str(tmp_path / "pose.png")!r}), title="t")
+    """, tmp_path)
+    assert "matplotlib" in loaded and (tmp_path / "pose.png").stat().st_size > 0
+
+
+def test_without_matplotlib_the_figures_module_still_fails_to_import(tmp_path):
+    loaded = _loaded_after("""
+        import sys
+        sys.modules["matplotlib"] = None  # as if not installed
+        try:
+            import coopmanip.io.figures
+        except ImportError as err:
+            assert err.name == "matplotlib", err
+        else:
+            raise AssertionError("imported without matplotlib")
+    """, tmp_path)
+    assert "coopmanip.io.figures" not in loaded
+
+
 # --- one design per case in a reproduction -----------------------------------------------------
 
 

@@ -16,16 +16,24 @@ forces in N, moments and torques in N m, time in s.
 
 from __future__ import annotations
 
+import contextlib
+import importlib.util
 import os
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
-import matplotlib as mpl
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 from coopmanip.files import atomic_file
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+# matplotlib is imported by the first figure drawn (:func:`_matplotlib`), not here: a process that only hands
+# the figures to workers (a reproduction's) never loads it (≈ 0.4 s of CPU). Without it this module still
+# fails to import, as the optional figures should.
+if importlib.util.find_spec("matplotlib") is None:
+    raise ModuleNotFoundError("No module named 'matplotlib'", name="matplotlib")
 
 __all__ = [
     "FIGURE_NAMES",
@@ -85,9 +93,29 @@ def _labels(n: int, planar: tuple[str, ...], spatial: tuple[str, ...]) -> tuple[
 # --------------------------------------------------------------------------- files
 
 
-def _new_figure(figsize: tuple[float, float], nrows: int = 1, *, sharex: bool = True):
+def _matplotlib():
+    """matplotlib and the two classes the figures are drawn with, imported on first use."""
+    import matplotlib as mpl
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    return mpl, FigureCanvasAgg, Figure
+
+
+def _style() -> contextlib.AbstractContextManager:
+    """:data:`_RC` applied while a figure is built and saved."""
+    return _matplotlib()[0].rc_context(_RC)
+
+
+def _canvas(figsize: tuple[float, float]) -> Figure:
+    _, FigureCanvasAgg, Figure = _matplotlib()
     fig = Figure(figsize=figsize, dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)
+    return fig
+
+
+def _new_figure(figsize: tuple[float, float], nrows: int = 1, *, sharex: bool = True):
+    fig = _canvas(figsize)
     axes = fig.subplots(nrows, 1, sharex=sharex, squeeze=False)[:, 0]
     return fig, axes
 
@@ -97,8 +125,7 @@ def _component_figure(n: int):
     rotation right), in component order; the bottom row carries the time axis."""
     if n == 3:
         return _new_figure((7.0, 7.0), 3)
-    fig = Figure(figsize=(10.0, 7.0), dpi=DPI, layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = _canvas((10.0, 7.0))
     grid = fig.subplots(3, 2, sharex=True, squeeze=False)
     return fig, np.concatenate([grid[:, 0], grid[:, 1]])
 
@@ -259,7 +286,7 @@ def object_pose_figure(traj: Mapping, path: Path, *, title: str, events=()) -> P
     a = _arrays(traj, ("t", "x_o", "x_o_des"), "object_pose")
     x, xd = _pose_display(a["x_o"]), _pose_display(a["x_o_des"])
     n = x.shape[1]
-    with mpl.rc_context(_RC):
+    with _style():
         fig, axes = _component_figure(n)
         for k, ax in enumerate(axes):
             ax.plot(a["t"], xd[:, k], "k--", lw=1.1, label="desired")
@@ -279,7 +306,7 @@ def tracking_error_figure(traj: Mapping, path: Path, *, title: str, events=()) -
     e = _tracking_error(a)
     n = e.shape[1]
     k = 2 if n == 3 else 3
-    with mpl.rc_context(_RC):
+    with _style():
         fig, axes = _new_figure((7.0, 5.5), 2)
         for j in range(n):
             ax = axes[0] if j < k else axes[1]
@@ -311,7 +338,7 @@ def joint_torques_figure(traj: Mapping, path: Path, *, title: str, model: Mappin
     a, arms = _torque_inputs(traj, model, "joint_torques")
     tau, tau_d = a["tau"], a["tau_d"]
     applied = np.asarray(traj["tau_applied"], float) if "tau_applied" in traj else None
-    with mpl.rc_context(_RC):
+    with _style():
         fig, axes = _new_figure((7.5, 2.6 * len(arms) + 0.6), len(arms))
         for i, (ax, (sl, passive)) in enumerate(zip(axes, arms)):
             for j, col in enumerate(range(sl.start, sl.stop)):
@@ -341,7 +368,7 @@ def squeeze_force_figure(traj: Mapping, path: Path, *, title: str, events=()) ->
     a = _arrays(traj, ("t", "h_oS"), "squeeze_force")
     n = _object_dof(traj)
     series = _squeeze_series(a["h_oS"], "squeeze_force", n)
-    with mpl.rc_context(_RC):
+    with _style():
         fig, axes = _component_figure(n)
         for k, ax in enumerate(axes):
             ax.axhline(0.0, color="0.5", lw=0.8)
@@ -392,7 +419,7 @@ def squeeze_comparison_figure(with_control: Mapping, without_control: Mapping, p
             f"squeeze_comparison: the runs hold different numbers of arms "
             f"({a_on['h_oS'].shape[1] // 3} and {a_off['h_oS'].shape[1] // 3})"
         )
-    with mpl.rc_context(_RC):
+    with _style():
         fig, axes = _new_figure((7.0, 7.0), 3)
         for k, ax in enumerate(axes):
             ax.axhline(0.0, color="0.5", lw=0.8)
@@ -438,7 +465,7 @@ def comparison_figure(
             return _pose_display(a["x_o"])
         return _squeeze_series(a["h_oS"], "comparison_figure")[0][1]
 
-    with mpl.rc_context(_RC):
+    with _style():
         fig, axes = _new_figure((7.5, 7.0), 3)
         if quantity == "object_pose":
             first = next(iter(data.values()))
