@@ -527,7 +527,8 @@ def _terminated(command: str | None = None) -> int:
 
 def console_main() -> typing.NoReturn:
     """The ``coopmanip`` console script and ``python -m coopmanip.cli``: :func:`main` on ``sys.argv``, then the
-    process ends with its status without the interpreter's teardown.
+    process ends with its status without the interpreter's teardown (the garbage collector tuned for a process
+    that imports much and frees little on the way).
 
     The teardown frees every object one at a time (numba's typing tables and the loaded kernels among them):
     ≈ 0.2–0.3 s of CPU on a 2-core machine, a sixth of a warm planar run, for nothing a finished command needs.
@@ -537,8 +538,13 @@ def console_main() -> typing.NoReturn:
     raised with ``COOPMANIP_TRACEBACK`` set leaves the ordinary way, with its traceback.)
     """
     import atexit
+    import gc
     import threading
 
+    # The collector's youngest generation every 10 000 new objects instead of 700: a command's imports (numba's
+    # above all) create some 10⁵ objects that all live to the end, and sweeping them 300 times is ≈ 0.06 s of
+    # CPU; cyclic garbage is still collected, after at most 10⁴ allocations.
+    gc.set_threshold(10_000, *gc.get_threshold()[1:])
     status = main()
     if any(t.is_alive() and not t.daemon for t in threading.enumerate() if t is not threading.main_thread()):
         sys.exit(status)
