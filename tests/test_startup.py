@@ -309,3 +309,12 @@ def test_the_console_script_waits_for_a_running_thread_as_an_ordinary_exit_does(
     done = _console(tmp_path, "--with-thread", "list")
     assert done.returncode == 0, done.stderr
     assert "thread finished" in done.stdout and "atexit handler ran" in done.stdout
+
+
+def test_under_a_profiler_the_console_script_exits_the_ordinary_way(tmp_path):
+    """``python -m cProfile -o F -m coopmanip.cli`` writes F once the command has returned."""
+    env = {"PYTHONPATH": SRC, "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
+    done = subprocess.run([sys.executable, "-m", "cProfile", "-o", str(tmp_path / "profile"), "-m", "coopmanip.cli",
+                           "list"], capture_output=True, text=True, env=env, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "uarm2-full-game" in done.stdout and (tmp_path / "profile").stat().st_size > 0
