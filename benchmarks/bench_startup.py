@@ -12,9 +12,10 @@ between the trees, so a busy shared machine slows both alike. Reported per run: 
 the command's own process (``reproduce``'s figure workers are children of a fork server and are not counted:
 their share is the figure time the old code spent in its one process), and the load average at the start.
 
-"Warm" includes Python's bytecode: each tree is byte-compiled first (``compileall``, as ``pip install`` does), since
-under ``PYTHONDONTWRITEBYTECODE=1`` a source checkout would otherwise compile coopmanip's modules from source in
-every run (≈ 0.13 s of CPU on a 2-core machine); ``--no-bytecode`` (which deletes the trees' ``.pyc`` files first) measures that case instead.
+"Warm" includes Python's bytecode: each tree is byte-compiled first (``compileall``, as ``pip install`` does),
+since under ``PYTHONDONTWRITEBYTECODE=1`` a source checkout would otherwise compile coopmanip's modules from
+source in every run (≈ 0.13 s of CPU on a 2-core machine); ``--no-bytecode`` measures that case instead (it
+deletes the trees' ``.pyc`` files first).
 
 Targets: warm ``coopmanip reproduce`` ≤ 15 s; warm ``coopmanip run uarm2-full-game --out D --no-figures``
 ≤ 1.5 s. ``--cold`` runs the planar command once with an empty numba cache (``NUMBA_CACHE_DIR``) to measure
