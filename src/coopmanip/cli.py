@@ -535,8 +535,8 @@ def console_main() -> typing.NoReturn:
     What an exit must do is done first: the ``atexit`` handlers (logging, multiprocessing's children, temporary
     folders) and the flush of stdout and stderr; every file a command writes is closed before it returns. While
     a thread that is not a daemon is still alive, the ordinary exit joins it instead, and under a profiler, a
-    debugger or a coverage tracer the ordinary exit lets it finish its work. (An unexpected error raised with
-    ``COOPMANIP_TRACEBACK`` set leaves the ordinary way, with its traceback.)
+    debugger, a coverage tracer or ``python -i`` the ordinary exit lets it finish its work. (An unexpected error
+    raised with ``COOPMANIP_TRACEBACK`` set leaves the ordinary way, with its traceback.)
     """
     import atexit
     import gc
@@ -547,8 +547,8 @@ def console_main() -> typing.NoReturn:
     # CPU; cyclic garbage is still collected, after at most 10⁴ allocations.
     gc.set_threshold(10_000, *gc.get_threshold()[1:])
     status = main()
-    if sys.getprofile() is not None or sys.gettrace() is not None:  # a profiler, a debugger or coverage: it may
-        sys.exit(status)  # have work to do once this returns (``python -m cProfile -o F`` writes F then)
+    if sys.getprofile() is not None or sys.gettrace() is not None or sys.flags.inspect:  # a profiler, a debugger,
+        sys.exit(status)  # coverage or ``python -i`` has work once this returns (``-m cProfile -o F`` writes F then)
     if any(t.is_alive() and not t.daemon for t in threading.enumerate() if t is not threading.main_thread()):
         sys.exit(status)
     atexit._run_exitfuncs()
