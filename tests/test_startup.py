@@ -266,54 +266,6 @@ def test_reproduce_designs_each_case_once_for_all_its_variants(monkeypatch):
     assert made[0] == "uarm2-full-game" and len(made) == len(set(made)), made  # the others' studies alike
 
 
-@pytest.mark.slow
-def test_figures_drawn_beside_the_diagnostics_are_the_bytes_drawn_after_them(tmp_path, monkeypatch):
-    """``coopmanip reproduce`` starts its figures once the cases have run (FiguresAhead), so that the workers
-    draw while the diagnostics simulate: the same files, byte for byte, as drawn after everything, and the
-    hidden folder they were drawn in is gone."""
-    import coopmanip.experiments.reproduce as reproduce_module
-    from coopmanip.io.report import FiguresAhead, write_reproduction
-
-    real, under_way = reproduce_module.diagnose, []
-
-    def diagnose(*args, **kwargs):
-        under_way.append(ahead.started and any(ahead.folder.iterdir()))
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(reproduce_module, "diagnose", diagnose)
-    cases, over = ["uarm2-under-game", "uarm2-under-game-nosqueeze"], ["simulation.duration=0.2"]
-    with FiguresAhead(tmp_path / "ahead") as ahead:
-        rep = reproduce_module.reproduce(cases=cases, quick=True, overrides=over, on_cases=ahead.start)
-        write_reproduction(rep, tmp_path / "ahead", ahead=ahead)
-    write_reproduction(rep, tmp_path / "after")
-    assert under_way == [True]
-
-    def pictures(folder):
-        return {p.relative_to(folder): p.read_bytes() for p in folder.rglob("*.png")}
-
-    drawn = pictures(tmp_path / "after")
-    assert len(drawn) == 2 * 4 + 2 and pictures(tmp_path / "ahead") == drawn  # 4 per case, 2 comparisons
-    for case in cases:
-        summaries = [json.loads((tmp_path / d / case / "summary.json").read_text()) for d in ("ahead", "after")]
-        assert summaries[0]["figures"] == summaries[1]["figures"] != []
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["after", "ahead"]  # no hidden folder left
-
-
-@pytest.mark.slow
-def test_figures_started_ahead_leave_nothing_when_the_reproduction_is_interrupted(tmp_path, monkeypatch):
-    import coopmanip.experiments.reproduce as reproduce_module
-    from coopmanip.io.report import FiguresAhead
-
-    def interrupted(*args, **kwargs):
-        raise KeyboardInterrupt
-
-    monkeypatch.setattr(reproduce_module, "diagnose", interrupted)
-    with pytest.raises(KeyboardInterrupt), FiguresAhead(tmp_path / "out") as ahead:
-        reproduce_module.reproduce(cases=["uarm2-full-game"], quick=True, overrides=["simulation.duration=0.2"],
-                                   on_cases=ahead.start)
-    assert ahead.started and list(tmp_path.iterdir()) == []
-
-
 # --- the console script's exit -----------------------------------------------------------------
 
 _CONSOLE = """

@@ -251,17 +251,16 @@ def _cmd_compare(args) -> int:
 
 def _cmd_reproduce(args) -> int:
     from coopmanip.experiments.reproduce import check_cases, reproduce
-    from coopmanip.io.report import REPORT_FILE, FiguresAhead, write_reproduction
+    from coopmanip.io.report import REPORT_FILE, write_reproduction
     from coopmanip.io.results import claim_out_dir
     from coopmanip.io.text import reproduction_text
 
     check_cases(quick=args.quick, overrides=args.set)  # every case's overrides are valid before anything runs
-    with claim_out_dir(Path(args.out), overwrite=args.force) as out, FiguresAhead(out) as ahead:
-        rep = reproduce(quick=args.quick, overrides=args.set, on_case=_case_status(args.quiet),
-                        on_cases=None if args.no_figures else ahead.start)  # figures drawn beside the diagnostics
+    with claim_out_dir(Path(args.out), overwrite=args.force) as out:
+        rep = reproduce(quick=args.quick, overrides=args.set, on_case=_case_status(args.quiet))
         command = "coopmanip " + " ".join(shlex.quote(a) for a in (args.argv or []))
         path, warnings = write_reproduction(rep, out, overwrite=args.force, figures=not args.no_figures,
-                                            command=command, ahead=ahead)
+                                            command=command)
     for w in warnings:
         _warn(w)
     print(reproduction_text(rep))

@@ -214,14 +214,11 @@ def reproduce(
     overrides: Sequence[str] = (),
     cache_dir: Path | None = None,
     on_case: Callable[[str, str], None] | None = None,
-    on_cases: Callable[[tuple[CaseOutcome, ...]], None] | None = None,
 ) -> Reproduction:
     """Run the paper cases (see the module docstring).
 
     ``overrides`` apply to every case; ``on_case(name, stage)`` is called with the
-    stages "build", "simulate" and "done" / "failed: <error>" (for progress display);
-    ``on_cases(outcomes)`` once the cases have run, before the diagnostics (the command
-    line starts drawing the figures then: :class:`coopmanip.io.report.FiguresAhead`).
+    stages "build", "simulate" and "done" / "failed: <error>" (for progress display).
     """
     outcomes = []
     designs = _Designs(cache_dir)
@@ -244,8 +241,6 @@ def reproduce(
             if on_case:
                 on_case(name, f"failed: {message}")
     ours = {c.name: c.values for c in outcomes if c.values is not None}
-    if on_cases:
-        on_cases(tuple(outcomes))
     if on_case:
         on_case("diagnostics", "simulate")
     return Reproduction(

@@ -46,8 +46,6 @@ __all__ = [
     "squeeze_comparison_figure",
     "comparison_figure",
     "render_all",
-    "start_rendering",
-    "Rendering",
 ]
 
 #: File names written by :func:`write_run_figures`, in order.
@@ -507,40 +505,10 @@ def _render(job) -> Any:
     return function(*args, **kwargs)
 
 
-class Rendering:
-    """Figure jobs being drawn (:func:`start_rendering`): :meth:`results` waits for them, :meth:`cancel` drops
-    the jobs not started and waits for the running ones (on Ctrl-C, SIGTERM or an error of the caller's)."""
-
-    def __init__(self, pool, futures, done: list[Any] | None = None):
-        self._pool, self._futures, self._done = pool, futures, done
-
-    def results(self) -> list[Any]:
-        """In job order, each job's result or the exception it raised."""
-        if self._done is not None:
-            return self._done
-        out = []
-        try:
-            for future in self._futures:
-                try:
-                    out.append(future.result())
-                except Exception as err:  # noqa: BLE001  (returned to the caller, who decides)
-                    out.append(err)
-        except BaseException:  # Ctrl-C, SIGTERM: drop the jobs not started, let the running ones finish, unwind
-            self.cancel()
-            raise
-        self._pool.shutdown(wait=True)
-        self._done = out
-        return out
-
-    def cancel(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
-
-
-def start_rendering(jobs: Sequence[tuple[Callable, tuple, dict]], *, workers: int | None = None) -> Rendering:
-    """Start drawing figure jobs ``(function, args, kwargs)`` (module-level functions such as
-    :func:`write_run_figures`) on ``workers`` processes (default: one per core, at most one per job) and return
-    at once, while they draw; with one worker (or one core) they are drawn here, before it returns.
+def render_all(jobs: Sequence[tuple[Callable, tuple, dict]], *, workers: int | None = None) -> list[Any]:
+    """Run figure jobs ``(function, args, kwargs)`` (module-level functions such as :func:`write_run_figures`)
+    on ``workers`` processes (default: one per core, at most one per job; 1: in this process) and return, in
+    job order, each job's result or the exception it raised.
 
     A figure depends only on its inputs, so the files are the same bytes whichever process draws them; the
     workers start from a clean interpreter (``forkserver``/``spawn``, never a fork of this process's threads).
@@ -554,7 +522,7 @@ def start_rendering(jobs: Sequence[tuple[Callable, tuple, dict]], *, workers: in
                 out.append(_render(job))
             except Exception as err:  # noqa: BLE001  (returned to the caller, who decides)
                 out.append(err)
-        return Rendering(None, [], out)
+        return out
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
@@ -562,13 +530,15 @@ def start_rendering(jobs: Sequence[tuple[Callable, tuple, dict]], *, workers: in
     context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_quiet_worker)
     try:
-        return Rendering(pool, [pool.submit(_render, job) for job in jobs])
-    except BaseException:
+        futures = [pool.submit(_render, job) for job in jobs]
+        out = []
+        for future in futures:
+            try:
+                out.append(future.result())
+            except Exception as err:  # noqa: BLE001
+                out.append(err)
+    except BaseException:  # Ctrl-C, SIGTERM: drop the jobs not started, let the running ones finish, unwind
         pool.shutdown(wait=True, cancel_futures=True)
         raise
-
-
-def render_all(jobs: Sequence[tuple[Callable, tuple, dict]], *, workers: int | None = None) -> list[Any]:
-    """Draw figure jobs (:func:`start_rendering`) and return, in job order, each job's result or the exception
-    it raised."""
-    return start_rendering(jobs, workers=workers).results()
+    pool.shutdown(wait=True)
+    return out

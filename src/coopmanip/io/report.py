@@ -15,13 +15,11 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as _dt
-import os
-import shutil
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from coopmanip.experiments.reference import FINDINGS, FITTED_NUMBERS, PAPER_CASES, PREDICTED_NUMBERS, within_factor
-from coopmanip.experiments.reproduce import CaseOutcome, Reproduction
+from coopmanip.experiments.reproduce import Reproduction
 from coopmanip.experiments.scenario import (
     DEFAULT_COMPENSATION_COULOMB,
     DEFAULT_COMPENSATION_VISCOUS,
@@ -34,7 +32,6 @@ from coopmanip.experiments.synthesis import GameTheoryRecord, LpvRecord
 from coopmanip.files import check_terminated, record_output
 from coopmanip.io.results import (
     FIGURES_DIR,
-    _fresh_sibling,
     atomic_directory,
     run_figure_inputs,
     to_jsonable,
@@ -42,7 +39,7 @@ from coopmanip.io.results import (
     write_run_files,
 )
 
-__all__ = ["REPORT_FILE", "REPRODUCE_FILE", "table_rows", "render_report", "write_reproduction", "FiguresAhead"]
+__all__ = ["REPORT_FILE", "REPRODUCE_FILE", "table_rows", "render_report", "write_reproduction"]
 
 REPORT_FILE, REPRODUCE_FILE = "report.md", "reproduce.json"
 REPRODUCE_FORMAT = "coopmanip-reproduction/1"
@@ -319,11 +316,11 @@ def render_report(rep: Reproduction, *, command: str | None = None) -> str:
     return "\n".join(out)
 
 
-def _comparison_figures(cases: Sequence[CaseOutcome], figures_dir: Path) -> list[tuple]:
+def _comparison_figures(rep: Reproduction, figures_dir: Path) -> list[tuple]:
     """The jobs of the comparisons across cases (:func:`coopmanip.io.figures.render_all`'s form)."""
     from coopmanip.io.figures import comparison_figure, squeeze_comparison_figure
 
-    runs = {c.name: c.result.arrays for c in cases if c.result is not None}
+    runs = {c.name: c.result.arrays for c in rep.cases if c.result is not None}
     figures_dir.mkdir(exist_ok=True)
     jobs = []
     for config in ("full", "under"):
@@ -340,28 +337,28 @@ def _comparison_figures(cases: Sequence[CaseOutcome], figures_dir: Path) -> list
     return jobs
 
 
-def _figure_jobs(cases: Sequence[CaseOutcome], folder: Path) -> list[tuple]:
-    """The jobs of every figure of a reproduction, drawn into ``folder``: each case's four (in
-    ``CASE/figures``), then the comparisons (in ``figures``)."""
-    from coopmanip.io.figures import write_run_figures
-
+def _draw(rep: Reproduction, tmp: Path) -> tuple[dict[str, tuple[list[Path], list[str]]], list[str]]:
+    """Every figure of the reproduction (each case's four, then the comparisons), drawn on all cores
+    (:func:`coopmanip.io.figures.render_all`): per case its paths and warnings, and the comparisons' warnings."""
+    try:
+        from coopmanip.io.figures import render_all, write_run_figures
+    except ImportError as err:
+        check_terminated()
+        why = f"the figures module is not available ({err})"
+        return ({c.name: ([], [f"figures skipped: {why}"]) for c in rep.cases if c.result is not None},
+                [f"comparison figures skipped: {why}"])
+    cases = [c for c in rep.cases if c.result is not None]
     jobs = []
     for case in cases:
-        if case.result is None:
-            continue
         arrays, model, keywords = run_figure_inputs(case.result)
-        directory = folder / case.name / FIGURES_DIR
+        directory = tmp / case.name / FIGURES_DIR
         directory.mkdir(parents=True)
         jobs.append((write_run_figures, (arrays, directory), {"model": model, **keywords}))
-    return jobs + _comparison_figures(cases, folder / "figures")
-
-
-def _drawn(cases: Sequence[CaseOutcome], results: list) -> tuple[dict[str, tuple[list[Path], list[str]]], list[str]]:
-    """The results of :func:`_figure_jobs`' jobs as per case its paths and warnings, and the comparisons'
-    warnings (a figure is not worth losing the runs)."""
-    cases = [c for c in cases if c.result is not None]
+    comparisons = _comparison_figures(rep, tmp / "figures")
+    results = render_all(jobs + comparisons)
+    check_terminated()
     drawn, warnings = {}, []
-    for case, result in zip(cases, results):
+    for case, result in zip(cases, results):  # a figure is not worth losing the runs
         drawn[case.name] = (([], [f"figures skipped: {type(result).__name__}: {result}"])
                             if isinstance(result, Exception) else ([Path(p) for p in result], []))
     for result in results[len(cases):]:
@@ -370,103 +367,13 @@ def _drawn(cases: Sequence[CaseOutcome], results: list) -> tuple[dict[str, tuple
     return drawn, warnings
 
 
-def _skipped(cases: Sequence[CaseOutcome], err: ImportError):
-    why = f"the figures module is not available ({err})"
-    return ({c.name: ([], [f"figures skipped: {why}"]) for c in cases if c.result is not None},
-            [f"comparison figures skipped: {why}"])
-
-
-def _draw(rep: Reproduction, tmp: Path) -> tuple[dict[str, tuple[list[Path], list[str]]], list[str]]:
-    """Every figure of the reproduction (each case's four, then the comparisons), drawn on all cores
-    (:func:`coopmanip.io.figures.render_all`): per case its paths and warnings, and the comparisons' warnings."""
-    try:
-        from coopmanip.io.figures import render_all
-    except ImportError as err:
-        check_terminated()
-        return _skipped(rep.cases, err)
-    results = render_all(_figure_jobs(rep.cases, tmp))
-    check_terminated()
-    return _drawn(rep.cases, results)
-
-
-class FiguresAhead:
-    """A reproduction's figures drawn while its diagnostics run, on the cores the diagnostics leave idle.
-
-    :meth:`start` (:func:`coopmanip.experiments.reproduce.reproduce`'s ``on_cases``, called once the paper
-    cases have run) hands the cases' figures to worker processes, which draw them into a hidden folder beside
-    ``out_dir``; :func:`write_reproduction` then waits for them and moves them into the reproduction. The
-    figures are the same bytes as drawn afterwards (each depends only on its case's run). Used as a context
-    manager: on the way out, however the block ends, the jobs not started are dropped, the running ones
-    finish and the hidden folder is removed.
-    """
-
-    def __init__(self, out_dir: Path):
-        self.out_dir = Path(out_dir)
-        self.folder: Path | None = None
-        self._cases: tuple[CaseOutcome, ...] = ()
-        self._rendering = None
-        self._skipped: ImportError | None = None
-
-    @property
-    def started(self) -> bool:
-        return self._rendering is not None or self._skipped is not None
-
-    def start(self, cases: Sequence[CaseOutcome]) -> None:
-        try:
-            from coopmanip.io.figures import start_rendering
-        except ImportError as err:
-            check_terminated()
-            self._cases, self._skipped = tuple(cases), err
-            return
-        self._cases = tuple(cases)
-        self.folder = _fresh_sibling(self.out_dir, "tmp")  # removed by claimed() if this process is killed
-        self._rendering = start_rendering(_figure_jobs(self._cases, self.folder))
-
-    def move_into(self, rep: Reproduction, tmp: Path) -> tuple[dict[str, tuple[list[Path], list[str]]], list[str]]:
-        """Wait for the figures, move them into the reproduction's folder ``tmp``; what :func:`_draw` returns."""
-        if [c.name for c in self._cases] != [c.name for c in rep.cases]:
-            raise ValueError("FiguresAhead: the figures were started for other cases")
-        if self._skipped is not None:
-            return _skipped(self._cases, self._skipped)
-        results = self._rendering.results()
-        check_terminated()
-        drawn, warnings = _drawn(self._cases, results)
-        for entry in sorted(self.folder.iterdir()):
-            target = tmp / entry.name
-            if entry.name == "figures":
-                os.replace(entry, target)
-            else:  # CASE/figures
-                target.mkdir(exist_ok=True)
-                os.replace(entry / FIGURES_DIR, target / FIGURES_DIR)
-
-        def moved(path: Path) -> Path:
-            return tmp / path.relative_to(self.folder)
-
-        return {name: ([moved(p) for p in paths], notes) for name, (paths, notes) in drawn.items()}, warnings
-
-    def __enter__(self) -> FiguresAhead:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        if self._rendering is not None:
-            self._rendering.cancel()
-        if self.folder is not None:
-            shutil.rmtree(self.folder, ignore_errors=True)
-
-
 def write_reproduction(rep: Reproduction, out_dir: Path, *, overwrite: bool = False, figures: bool = True,
-                       command: str | None = None, ahead: FiguresAhead | None = None) -> tuple[Path, list[str]]:
-    """Write the reproduction directory atomically; returns ``(DIR, warnings)``. ``ahead``: the figures, when
-    they were started while the diagnostics ran (:class:`FiguresAhead`); else they are drawn here."""
+                       command: str | None = None) -> tuple[Path, list[str]]:
+    """Write the reproduction directory atomically; returns ``(DIR, warnings)``."""
     out_dir = Path(out_dir).expanduser().absolute()
     warnings: list[str] = []
     with atomic_directory(out_dir, overwrite=overwrite) as tmp:
-        if not figures:
-            drawn, comparison_warnings = {}, []
-        elif ahead is not None and ahead.started:
-            drawn, comparison_warnings = ahead.move_into(rep, tmp)
-        else:
-            drawn, comparison_warnings = _draw(rep, tmp)
+        drawn, comparison_warnings = _draw(rep, tmp) if figures else ({}, [])
         for case in rep.cases:
             if case.result is None:
                 continue
