@@ -196,6 +196,36 @@ def test_a_planar_run_without_figures_loads_neither_spatial_kernels_nor_solvers_
     """, tmp_path)
     assert not {m for m in HEAVY if m in loaded}
     assert "coopmanip.kernels.loop" in loaded  # the planar closed loop is what it ran
+    assert "coopmanip.synthesis.lpv" not in loaded  # a game-theory design loads no quasi-LPV synthesis
+
+
+def test_the_figures_module_loads_matplotlib_only_to_draw(tmp_path):
+    """A reproduction hands its figures to worker processes: importing the module that names the jobs does not
+    load matplotlib in the dispatching process; the first figure drawn does."""
+    loaded = _loaded_after(f"""
+        import sys
+        from pathlib import Path
+        import numpy as np
+        from coopmanip.io import figures
+        assert "matplotlib" not in sys.modules
+        t, x = np.linspace(0.0, 1.0, 11), np.zeros((11, 3))
+        figures.object_pose_figure({{"t": t, "x_o": x, "x_o_des": x}}, Path({str(tmp_path / "pose.png")!r}), title="t")
+    """, tmp_path)
+    assert "matplotlib" in loaded and (tmp_path / "pose.png").stat().st_size > 0
+
+
+def test_without_matplotlib_the_figures_module_still_fails_to_import(tmp_path):
+    loaded = _loaded_after("""
+        import sys
+        sys.modules["matplotlib"] = None  # as if not installed
+        try:
+            import coopmanip.io.figures
+        except ImportError as err:
+            assert err.name == "matplotlib", err
+        else:
+            raise AssertionError("imported without matplotlib")
+    """, tmp_path)
+    assert "coopmanip.io.figures" not in loaded
 
 
 # --- one design per case in a reproduction -----------------------------------------------------
@@ -234,3 +264,57 @@ def test_reproduce_designs_each_case_once_for_all_its_variants(monkeypatch):
     assert rep.diagnostics is not None and set(rep.diagnostics.separability) == {
         "L2_x/compensated", "E_tau/compensated", "L2_x/residual", "E_tau/residual"}  # two more runs of the case
     assert made[0] == "uarm2-full-game" and len(made) == len(set(made)), made  # the others' studies alike
+
+
+# --- the console script's exit -----------------------------------------------------------------
+
+_CONSOLE = """
+import atexit, sys, threading, time
+
+
+class Teardown:
+    def __del__(self):
+        print("torn down", flush=True)
+
+
+held = Teardown()  # a module global: freed only by the interpreter's teardown
+atexit.register(lambda: print("atexit handler ran", flush=True))
+if sys.argv[1] == "--with-thread":  # a thread that is not a daemon, still running when the command ends
+    del sys.argv[1]
+    threading.Thread(target=lambda: (time.sleep(1.0), print("thread finished", flush=True))).start()
+sys.argv = ["coopmanip", *sys.argv[1:]]
+from coopmanip.cli import console_main
+console_main()
+"""
+
+
+def _console(tmp_path, *argv: str) -> subprocess.CompletedProcess:
+    (tmp_path / "console.py").write_text(textwrap.dedent(_CONSOLE))
+    env = {"PYTHONPATH": SRC, "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
+    return subprocess.run([sys.executable, str(tmp_path / "console.py"), *argv], capture_output=True, text=True,
+                          env=env, timeout=120)
+
+
+def test_the_console_script_exits_with_the_status_after_the_atexit_handlers_and_skips_the_teardown(tmp_path):
+    done = _console(tmp_path, "list")
+    assert done.returncode == 0, done.stderr
+    assert "uarm2-full-game" in done.stdout and done.stdout.rstrip().endswith("atexit handler ran")
+    assert "torn down" not in done.stdout  # the interpreter's teardown was skipped
+    bad = _console(tmp_path, "run", "no-such-scenario", "--out", str(tmp_path / "out"))
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "unknown scenario" in bad.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_console_script_waits_for_a_running_thread_as_an_ordinary_exit_does(tmp_path):
+    done = _console(tmp_path, "--with-thread", "list")
+    assert done.returncode == 0, done.stderr
+    assert "thread finished" in done.stdout and "atexit handler ran" in done.stdout
+
+
+def test_under_a_profiler_the_console_script_exits_the_ordinary_way(tmp_path):
+    """``python -m cProfile -o F -m coopmanip.cli`` writes F once the command has returned."""
+    env = {"PYTHONPATH": SRC, "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
+    done = subprocess.run([sys.executable, "-m", "cProfile", "-o", str(tmp_path / "profile"), "-m", "coopmanip.cli",
+                           "list"], capture_output=True, text=True, env=env, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "uarm2-full-game" in done.stdout and (tmp_path / "profile").stat().st_size > 0

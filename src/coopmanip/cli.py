@@ -22,7 +22,7 @@ from typing import Iterator, Sequence, TextIO
 import coopmanip
 from coopmanip.files import Terminated, sigterm_unwinds, terminated
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "console_main", "build_parser"]
 
 EXIT_OK, EXIT_FAILED_CASES, EXIT_ERROR = 0, 1, 2
 
@@ -135,7 +135,7 @@ def _compile_notice(args) -> contextlib.AbstractContextManager:
 
 def _synthesis_status(scenario, quiet: bool) -> None:
     if scenario.controller.kind == "lpv":
-        from coopmanip.synthesis.cache import default_cache_dir
+        from coopmanip.files import default_cache_dir
 
         _status(f"{scenario.name}: synthesising the quasi-LPV law (up to a minute; cached in "
                 f"{default_cache_dir()})", quiet)
@@ -542,5 +542,38 @@ def _terminated(command: str | None = None) -> int:
     return 128 + signal.SIGTERM
 
 
+def console_main() -> typing.NoReturn:
+    """The ``coopmanip`` console script and ``python -m coopmanip.cli``: :func:`main` on ``sys.argv``, then the
+    process ends with its status without the interpreter's teardown (the garbage collector tuned for a process
+    that imports much and frees little on the way).
+
+    The teardown frees every object one at a time (numba's typing tables and the loaded kernels among them):
+    ≈ 0.2–0.3 s of CPU on a 2-core machine, a sixth of a warm planar run, for nothing a finished command needs.
+    What an exit must do is done first: the ``atexit`` handlers (logging, multiprocessing's children, temporary
+    folders) and the flush of stdout and stderr; every file a command writes is closed before it returns. While
+    a thread that is not a daemon is still alive, the ordinary exit joins it instead, and under a profiler, a
+    debugger, a coverage tracer or ``python -i`` the ordinary exit lets it finish its work. (An unexpected error
+    raised with ``COOPMANIP_TRACEBACK`` set leaves the ordinary way, with its traceback.)
+    """
+    import atexit
+    import gc
+    import threading
+
+    # The collector's youngest generation every 10 000 new objects instead of 700: a command's imports (numba's
+    # above all) create some 10⁵ objects that all live to the end, and sweeping them 300 times is ≈ 0.06 s of
+    # CPU; cyclic garbage is still collected, after at most 10⁴ allocations.
+    gc.set_threshold(10_000, *gc.get_threshold()[1:])
+    status = main()
+    if sys.getprofile() is not None or sys.gettrace() is not None or sys.flags.inspect:  # a profiler, a debugger,
+        sys.exit(status)  # coverage or ``python -i`` has work once this returns (``-m cProfile -o F`` writes F then)
+    if any(t.is_alive() and not t.daemon for t in threading.enumerate() if t is not threading.main_thread()):
+        sys.exit(status)
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            stream.flush()
+    os._exit(status)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console_main()
