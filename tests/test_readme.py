@@ -23,7 +23,7 @@ def test_the_urdf_pair_example_runs(tmp_path, monkeypatch):
     assert len(block.strip().splitlines()) <= 25  # ten lines of work after the imports
     (tmp_path / "my_arm.urdf").write_text(bundled_urdf("ur5e"), encoding="utf-8")
     monkeypatch.chdir(tmp_path)
-    code = block.replace("simulate(Plant(truth), ctl, 5.0,", "simulate(Plant(truth), ctl, 0.02,")
+    code = block.replace("simulate(Plant(truth), ctl, 5.0)", "simulate(Plant(truth), ctl, 0.02)")
     assert code != block
     env: dict = {}
     exec(compile(code, "README.md", "exec"), env)  # noqa: S102  (the project's own README)

@@ -98,14 +98,19 @@ def test_compiled_loop_with_a_passive_joint_and_three_arms():
 
 
 def test_compiled_loop_with_a_fault_and_its_switch(two, truth):
-    """A wrist actuator fails at 20 ms, the controller switches at 30 ms (the integral carried over)."""
+    """Arm 1's shoulder-lift actuator fails at 20 ms, the controller switches at 30 ms (the integral carried over).
+
+    (A failed wrist joint makes this recovery law command ≈ 10⁴ N m, clipped at the 28–150 N m limits; there the
+    two engines' round-off grows to ≈ 1e-9 of the command through the saturated loop, so that case says nothing
+    about the equations.)"""
     ctl = CooperativeController(two, box_task(), game_law(), SqueezeLaw(0.9, 0.0), dt=1e-3)
-    switch = ControllerSwitch(recovery_controller(ctl, 4), 0.03)
-    plant = Plant(truth, fault=ActuatorFault(4, 0.02))
+    switch = ControllerSwitch(recovery_controller(ctl, 1), 0.03)
+    plant = Plant(truth, fault=ActuatorFault(1, 0.02))
     a, b = both(plant, ctl, 0.06, switch=switch)
     assert_same_run(a, b)
-    assert np.all(a.tau_applied[20:, 4] == 0.0) and np.any(a.tau_applied[:20, 4] != 0.0)
-    assert np.all(a.tau[31:, 4] == 0.0)  # the recovery law commands nothing at the failed joint
+    assert np.all(a.tau_applied[20:, 1] == 0.0) and np.any(a.tau_applied[:20, 1] != 0.0)
+    assert np.all(a.tau[31:, 1] == 0.0)  # the recovery law commands nothing at the failed joint
+    assert np.any(a.tau[21:30, 1] != 0.0)  # before the switch the original law still commands it
 
 
 def test_compiled_loop_quasi_lpv_on_the_bundled_scenario():

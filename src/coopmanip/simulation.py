@@ -187,23 +187,24 @@ def compiled_engine_refusal(plant_system, controller, *, disturbance=None, switc
     game-theory and quasi-LPV laws and a windowed-sine disturbance. Anything else runs on the reference
     engine. ``disturbance`` and ``switch`` (the plant's and the fault response, where known) are checked too.
     """
-    from coopmanip.model.spatial_chain import has_spatial_chain
     from coopmanip.plant import WindowedSineDisturbance
     from coopmanip.task import QuinticTask
 
-    if has_spatial_chain(plant_system) and has_spatial_chain(controller.system):
+    if disturbance is not None and not isinstance(disturbance, WindowedSineDisturbance):
+        return "the compiled kernels model a windowed-sine disturbance (WindowedSineDisturbance) only"
+    if not (is_analytic_planar(plant_system) and is_analytic_planar(controller.system)):
+        from coopmanip.model.spatial_chain import has_spatial_chain  # (spatial modules for spatial systems only)
+
+        if not (has_spatial_chain(plant_system) and has_spatial_chain(controller.system)):
+            return ("the compiled kernels model planar analytic arms (coopmanip.model.arm.Arm) and spatial objects "
+                    "held by six-joint URDF arms only")
         from coopmanip.controllers.spatial_loop import loop_law_refusal
 
-        if disturbance is not None and not isinstance(disturbance, WindowedSineDisturbance):
-            return "the compiled spatial loop models a windowed-sine disturbance (WindowedSineDisturbance) only"
         for law in (controller,) + (() if switch is None else (switch.after,)):
             refusal = loop_law_refusal(law)
             if refusal is not None:
                 return refusal
         return None
-    if not (is_analytic_planar(plant_system) and is_analytic_planar(controller.system)):
-        return ("the compiled kernels model planar analytic arms (coopmanip.model.arm.Arm) and spatial objects "
-                "held by six-joint URDF arms only")
     if not isinstance(controller.task, QuinticTask):
         return (f"the compiled kernels track a straight line with quintic timing (QuinticTask) only, "
                 f"not a {type(controller.task).__name__}")
