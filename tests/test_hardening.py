@@ -31,7 +31,7 @@ import time
 import types
 import typing
 from pathlib import Path
-from typing import Annotated, Union
+from typing import Union
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -39,11 +39,11 @@ import pytest
 from helpers import cli, one_error_line, same_bits
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
-from pydantic import BaseModel
 
 import coopmanip
 from coopmanip.campaign.uncertainty import FIELDS as UNCERTAIN_QUANTITIES
 from coopmanip.experiments.scenario import Scenario, load_scenario, read_scenario_data
+from coopmanip.experiments.scenario_errors import _is_model, _unwrap  # the schema walk the error lines use
 from coopmanip.io.results import load_run
 
 #: Every run's length: 20 control steps; the tests are about failing well, not about the dynamics.
@@ -80,20 +80,6 @@ def _listing(folder: Path) -> list[str]:
 
 
 # --- the schema, walked ---------------------------------------------------------------------------
-
-
-def _unwrap(tp):
-    while typing.get_origin(tp) is Annotated:
-        tp = typing.get_args(tp)[0]
-    if typing.get_origin(tp) in (Union, types.UnionType):
-        args = [a for a in typing.get_args(tp) if a is not type(None)]
-        if len(args) == 1:
-            return _unwrap(args[0])
-    return tp
-
-
-def _is_model(tp) -> bool:
-    return isinstance(tp, type) and issubclass(tp, BaseModel)
 
 
 def schema_leaves(model=Scenario, prefix: tuple = ()) -> list[tuple[str | None, tuple[str, ...]]]:

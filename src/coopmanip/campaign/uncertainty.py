@@ -52,7 +52,6 @@ import copy
 import dataclasses
 import functools
 import re
-import tomllib
 from dataclasses import dataclass
 from typing import Annotated, Any, Literal, Mapping, NamedTuple, Sequence, Union
 
@@ -411,10 +410,10 @@ def parse_uncertainty(data: Mapping[str, Any] | None, *, source: str = "uncertai
 
 
 def _parse_value(key: str, text: str):
+    from coopmanip.experiments.scenario_overrides import toml_value
+
     try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text.strip()
+        return toml_value(text)
     except ValueError:  # an integer literal beyond Python's conversion limit (4300 digits)
         raise UncertaintyError(f"--set {key}: {text.strip()[:12]}… has more digits than any number of a "
                                "distribution") from None

@@ -30,11 +30,19 @@ def _field_type(model: type[BaseModel], key: str):
     return _unwrap(model.model_fields[key].annotation)
 
 
-def _parse_value(key: str, text: str):
+def toml_value(text: str):
+    """The value of ``text`` read as a TOML literal (a ``--set`` value), or the stripped text itself where it is
+    not one (a bare word: a string); ``ValueError`` for an integer literal beyond Python's conversion limit
+    (4300 digits). The one reading of ``--set`` values, for scenarios and uncertainty tables alike."""
     try:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text.strip()
+
+
+def _parse_value(key: str, text: str):
+    try:
+        return toml_value(text)
     except ValueError:  # an integer literal beyond Python's conversion limit (4300 digits)
         raise ScenarioError(f"--set {key}: {text.strip()[:12]}… has more digits than any scenario number (finite "
                             f"and within ±{MAX_MAGNITUDE:g} unless the field says otherwise)") from None
