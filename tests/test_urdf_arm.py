@@ -224,7 +224,8 @@ REFUSALS = [
     (chain_urdf(), "tip", ("j1", "side_joint", "j3"), r"joints: 'side_joint' is not on the chain from the URDF root"),
     (chain_urdf(), "tip", ("j1", "j3", "j2"),
      r"must name every joint of the chain .* root first: \['j1', 'j2', 'j3'\]"),
-    (chain_urdf(), "tip", ("j1", "j2"), r"must name every joint of the chain"),
+    (chain_urdf(), "tip", ("j1", "j2"), r"must name every joint of the chain .*; to hold 'j3' fixed, lock it instead: "
+                                        r"locked = \{ j3 = ANGLE \} \(deg; m for a prismatic joint\)$"),
     (chain_urdf("prismatic"), "tip", CHAIN, r"joints: 'j2' on the chain to 'tip' is prismatic \(JointModelPY\), not "
                                             r"revolute"),
 ]

@@ -925,8 +925,12 @@ def _check_chain(parsed: ParsedUrdf, tip_frame: str, joints: tuple[str, ...], ch
             raise UrdfError(f"urdf: joint {name!r} moves no mass: the links it carries ({carried}) have no mass or "
                             "inertia (the joint-space inertia M(q) would be singular); give them their <inertial>")
     if joints and list(joints) != chain_names:
+        left_out = [n for n in chain_names if n not in joints]
+        hint = (f"; to hold {left_out[0]!r} fixed, lock it instead: locked = {{ {left_out[0]} = ANGLE }} (deg; m for "
+                f"a prismatic joint)"
+                if left_out and set(joints) <= set(chain_names) else "")
         raise UrdfError(f"joints: {list(joints)} must name every joint of the chain from the URDF root to "
-                        f"{tip_frame!r}, root first: {chain_names}")
+                        f"{tip_frame!r}, root first: {chain_names}{hint}")
 
 
 def _joint_axis(pin, jm) -> np.ndarray:
