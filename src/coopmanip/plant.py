@@ -60,7 +60,7 @@ if TYPE_CHECKING:
 
 __all__ = ["SimulationError", "STATUS_OK", "STATUS_UNREACHABLE", "STATUS_NONFINITE", "STATUS_SPEED", "ActuatorFault",
            "first_control_step", "NEVER", "PlantState", "Accelerations", "constrained_dynamics", "actuator_torque",
-           "effort_limits", "saturated_torque",
+           "effort_limits", "saturated_torque", "deadzones", "check_speed",
            "Plant", "WindowedSineDisturbance", "PlantStep", "friction_stiffness", "choose_plant_step",
            "substeps_for", "check_substeps", "RK4_STABILITY_LIMIT", "STEP_SAFETY", "MAX_SUBSTEPS", "task_poses"]
 
@@ -195,11 +195,25 @@ def actuator_torque(system: CooperativeSystem, tau, *, saturate: bool = True) ->
     (:func:`saturated_torque`; not with ``saturate=False``), then ``sign(τ) max(|τ| − d, 0)`` with each
     joint's deadzone ``d`` (an arm's ``deadzone``; ``τ`` itself where ``d = 0``)."""
     tau = saturated_torque(system, tau) if saturate else np.asarray(tau, dtype=float)
-    dead = [getattr(a, "deadzone", None) for a in system.arms]
-    if not any(d is not None and any(d) for d in dead):
+    d = deadzones(system)
+    if not np.any(d):
         return tau
-    d = np.concatenate([np.zeros(a.n) if dz is None else np.asarray(dz, float) for a, dz in zip(system.arms, dead)])
     return np.copysign(np.maximum(np.abs(tau) - d, 0.0), tau)
+
+
+def deadzones(system: CooperativeSystem) -> np.ndarray:
+    """Each joint's actuator deadzone (stacked, arm 1's first): an arm's ``deadzone``, zero for arms without one."""
+    return np.concatenate([np.zeros(a.n) if getattr(a, "deadzone", None) is None else np.asarray(a.deadzone, float)
+                           for a in system.arms])
+
+
+def check_speed(t: float, dq, dx_o, max_speed: float) -> None:
+    """:class:`SimulationError` (``STATUS_SPEED``, naming the time) if a joint or object speed is past ``max_speed``:
+    the plant's divergence check at the end of a control period, for every engine."""
+    top = np.abs(dq).max()
+    if top > max_speed or np.abs(dx_o).max() > max_speed:
+        raise SimulationError(f"t = {t:.4f} s: joint speed {top:.3g} exceeds {max_speed:g}; the run diverged",
+                              status=STATUS_SPEED, time=t)
 
 
 def constrained_dynamics(system: CooperativeSystem, x_o, dx_o, q, dq, tau) -> Accelerations:
@@ -547,10 +561,7 @@ class Plant:
         t = state.t
         for _ in range(substeps):
             t = t + h
-        if np.abs(dq).max() > self.max_speed or np.abs(v).max() > self.max_speed:
-            raise SimulationError(
-                f"t = {t:.4f} s: joint speed {np.abs(dq).max():.3g} exceeds {self.max_speed:g}; the run diverged",
-                status=STATUS_SPEED, time=t)
+        check_speed(t, dq, v, self.max_speed)
         return PlantState(t, x, v, q, dq, _Held(chain, J))
 
     def _step_spatial_reference(self, state: PlantState, tau, dt: float) -> PlantState:
@@ -600,11 +611,7 @@ class Plant:
             q, dq, J = stages
             rk[0], rk[1] = rk[6], rk[7]
         x, v = rk[0].copy(), rk[1].copy()
-        if np.abs(dq).max() > self.max_speed or np.abs(v).max() > self.max_speed:
-            raise SimulationError(
-                f"t = {t:.4f} s: joint speed {np.abs(dq).max():.3g} exceeds {self.max_speed:g}; the run diverged",
-                status=STATUS_SPEED, time=t,
-            )
+        check_speed(t, dq, v, self.max_speed)
         return PlantState(t, x, v, q, dq, _Held(chain, J))
 
     def step(self, state: PlantState, tau, dt: float) -> PlantState:
@@ -632,9 +639,5 @@ class Plant:
             raise SimulationError(f"t = {t:.4f} s: the state is not finite; the run diverged", status=STATUS_NONFINITE,
                                   time=t)
         q, dq = self._joints(t, x, v, q)
-        if np.abs(dq).max() > self.max_speed or np.abs(v).max() > self.max_speed:
-            raise SimulationError(
-                f"t = {t:.4f} s: joint speed {np.abs(dq).max():.3g} exceeds {self.max_speed:g}; the run diverged",
-                status=STATUS_SPEED, time=t,
-            )
+        check_speed(t, dq, v, self.max_speed)
         return PlantState(t, x, v, q, dq)

@@ -361,7 +361,7 @@ def _simulate_spatial_compiled(plant, controller, steps, sensors, sensor_model, 
     step at the recorded state (the same equations), else by its status."""
     from coopmanip.controllers.spatial_loop import STOP_OK, LoopRun, closed_loop, loop_law, loop_recording, loop_work
     from coopmanip.model.chain_step import plant_model, plant_work
-    from coopmanip.plant import NEVER, effort_limits, first_control_step
+    from coopmanip.plant import NEVER, deadzones, effort_limits, first_control_step
 
     system, dt = plant.system, controller.dt
     m, n_q, N = system.m, system.n_q, steps + 1
@@ -376,8 +376,7 @@ def _simulate_spatial_compiled(plant, controller, steps, sensors, sensor_model, 
         d = plant.disturbance
         dist[0], dist[1], dist[2], dist[3] = d.amplitude, d.frequency, d.phase, 1.0
         center, width = float(d.center), float(d.width)
-    dead = [getattr(a, "deadzone", None) for a in system.arms]
-    deadzone = np.concatenate([np.zeros(a.n) if dz is None else np.asarray(dz, float) for a, dz in zip(system.arms, dead)])
+    deadzone = deadzones(system)
     limit = effort_limits(system) if plant.saturate else np.full(n_q, np.inf)
     fault = plant.fault
     carry = np.zeros(0, np.int64)
@@ -415,7 +414,7 @@ def _word_stop(plant, controller, switch, rec, w, pw, stop, reference) -> None:
     """Raise the error the reference engine raises where the compiled spatial loop stopped: its own step at the
     recorded state (the controller's from the last measurement, or the plant's period), else the status."""
     from coopmanip.controllers.spatial_loop import STOP_CONTROLLER, STOP_PARTITION, STOP_SPEED
-    from coopmanip.plant import STATUS_NONFINITE, STATUS_SPEED, PlantState
+    from coopmanip.plant import STATUS_NONFINITE, PlantState, check_speed
 
     status, k, period = (int(v) for v in stop)
     dt = controller.dt
@@ -427,9 +426,10 @@ def _word_stop(plant, controller, switch, rec, w, pw, stop, reference) -> None:
                  w.integral[:len(law.controlled)].copy(), reference=reference)
         raise SimulationError(f"t = {t:.4f} s: the controller's model failed (a singular matrix or an unreachable "
                               f"pose); the run diverged", status=STATUS_NONFINITE, time=t)
-    if status == STOP_SPEED:  # (the message of coopmanip.plant.Plant's step)
-        raise SimulationError(f"t = {t:.4f} s: joint speed {np.abs(pw.dq).max():.3g} exceeds {plant.max_speed:g}; "
-                              f"the run diverged", status=STATUS_SPEED, time=t)
+    if status == STOP_SPEED:  # past the limit, or not a number
+        check_speed(t, pw.dq, pw.rk[1], plant.max_speed)
+        raise SimulationError(f"t = {t:.4f} s: the state is not finite; the run diverged", status=STATUS_NONFINITE,
+                              time=t)
     if period < 0:  # the wrenches at a state the last period reached
         raise SimulationError(f"t = {t:.4f} s: the plant's constrained dynamics are singular (or the object's pitch "
                               f"passed its margin); the run diverged", status=STATUS_NONFINITE, time=t)
