@@ -34,6 +34,9 @@ from numba import njit
 
 from coopmanip.controllers.spatial_kernels import position_torques, squeeze
 from coopmanip.forces import MAX_PARTITION_CONDITION
+# the laws and X(ρ)'s bases as the planar kernels name them: [1, ρ_i or cos ρ_i] (paper; ``angular[i]`` picks the
+# cosine), [1] (constant), [1, ρ_1 … ρ_k] (affine)
+from coopmanip.kernels.layout import BASIS_AFFINE, BASIS_CONSTANT, BASIS_PAPER, LAW_COMPUTED_TORQUE, LAW_GAME, LAW_LPV
 from coopmanip.model.chain_kernels import (
     cholesky_solve,
     constrained_accelerations,
@@ -56,9 +59,6 @@ __all__ = ["LoopLaw", "LoopRun", "LoopWork", "loop_law", "loop_law_refusal", "lo
 #: a singular matrix, the pitch margin); eq. (14)'s system ill-conditioned.
 STOP_OK, STOP_PLANT, STOP_SPEED, STOP_CONTROLLER, STOP_PARTITION = 0, 1, 2, 3, 4
 
-LAW_COMPUTED_TORQUE, LAW_GAME, LAW_LPV = 0, 1, 2
-#: X(ρ)'s basis: ``[1, ρ_i or cos ρ_i]`` (paper; ``angular[i]`` picks the cosine), ``[1, ρ_1 … ρ_k]``, ``[1]``.
-BASIS_PAPER, BASIS_AFFINE, BASIS_CONSTANT = 0, 1, 2
 
 
 class LoopLaw(NamedTuple):
@@ -408,12 +408,11 @@ def _delivered(run, tau, out) -> None:
 
 
 @njit(**_OPTS)
-def _wrenches(pm, pw, x, v, q, dq, J, tau, h) -> bool:
+def _wrenches(pm, pw, x, v, dq, J, tau, h) -> bool:
     """The end-effector wrenches ``h`` at the plant's state under the applied ``tau``
-    (:meth:`coopmanip.plant.Plant.outputs`). False if a matrix is singular or the pitch past its margin."""
-    if not abs(x[4]) <= pm.pitch_limit:
-        return False
-    arm_evaluation(pm, pw.arms, q, dq, pw.M, pw.bias, pw.g, pw.J_terms, pw.tip_acc)
+    (:meth:`coopmanip.plant.Plant.outputs`), the arms' terms there in ``pw`` (``arm_evaluation``, once per
+    state: both torques of a control instant share them, as the plant's held evaluation does). False if a
+    matrix is singular."""
     ddx = np.empty(6)
     return constrained_accelerations(x, v, dq, J, pw.M, pw.bias, pw.tip_acc, tau, pm.viscous, pm.coulomb,
                                      pm.coulomb_velocity, pm.mass, pm.inertia, pm.r_body, pm.gravity, ddx, pw.ddq, h,
@@ -470,7 +469,11 @@ def closed_loop(pm, pw, cm, cw, first, second, w, run, rec, stop) -> None:
         for j in range(n_q):
             applied[j] += dist[j]
         w.clock[0] = t_state
-        if not _wrenches(pm, pw, x, v, pw.q, pw.dq, pw.J, applied, h_prev):
+        if not abs(x[4]) <= pm.pitch_limit:
+            stop[0], stop[1], stop[2] = STOP_PLANT, k, -1
+            return
+        arm_evaluation(pm, pw.arms, pw.q, pw.dq, pw.M, pw.bias, pw.g, pw.J_terms, pw.tip_acc)
+        if not _wrenches(pm, pw, x, v, pw.dq, pw.J, applied, h_prev):
             stop[0], stop[1], stop[2] = STOP_PLANT, k, -1
             return
         for j in range(n_q):
@@ -507,7 +510,7 @@ def closed_loop(pm, pw, cm, cw, first, second, w, run, rec, stop) -> None:
         _delivered(run, tau_held, applied)
         for j in range(n_q):
             applied[j] += dist[j]
-        if not _wrenches(pm, pw, x, v, pw.q, pw.dq, pw.J, applied, h_now):
+        if not _wrenches(pm, pw, x, v, pw.dq, pw.J, applied, h_now):
             stop[0], stop[1], stop[2] = STOP_PLANT, k, -1
             return
         for a in range(6):
