@@ -266,9 +266,8 @@ def uses_batched_kernel(inputs: CampaignInputs) -> bool:
     (:mod:`coopmanip.campaign.spatial`, each sample by :func:`~coopmanip.simulation.simulate` on the engine the
     same rule picks: the compiled spatial loop for URDF arms)."""
     from coopmanip.model.system import is_analytic_planar
-    from coopmanip.simulation import choose_engine
 
-    return is_analytic_planar(inputs.system) and choose_engine(inputs.system, inputs.controller) == "compiled"
+    return is_analytic_planar(inputs.system) and runs_compiled(inputs)
 
 
 def runs_compiled(inputs: CampaignInputs) -> bool:
@@ -277,7 +276,7 @@ def runs_compiled(inputs: CampaignInputs) -> bool:
     the GIL, so they run on threads in this process; the reference engine holds it and runs on processes."""
     from coopmanip.simulation import choose_engine
 
-    return uses_batched_kernel(inputs) or choose_engine(inputs.system, inputs.controller) == "compiled"
+    return choose_engine(inputs.system, inputs.controller) == "compiled"
 
 
 def _job(inputs: CampaignInputs, uncertainty: UncertaintySpec, seed: int):
