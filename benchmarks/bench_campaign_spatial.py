@@ -72,18 +72,16 @@ def mujoco_with_python_controller(sc) -> tuple[float, float]:
     """Median µs of one ``mj_step`` (Euler, stiff welds) of the scenario's nominal system holding the box, and
     of one step of its controller in Python (the reference path), at the task's start."""
     import numpy as np
-    from bench_spatial_mujoco import mujoco_model, stiffen, time_mujoco
+    from bench_spatial_mujoco import holding_torque, mujoco_model, stiffen, time_mujoco
 
     from coopmanip.controllers.cooperative import Measurement
     from coopmanip.experiments.build import build_experiment
-    from coopmanip.forces import position_torques
-    from coopmanip.model.system import chain_terms
 
     ex = build_experiment(sc)
     system, ctl = ex.nominal, ex.controller
     x0 = np.asarray(ex.task.reference(0.0)[0], float)
     state = ex.plant.initial_state(x0)
-    tau = position_torques(system, chain_terms(system, x0, np.zeros(6), state.q, state.dq), np.zeros(6))
+    tau = holding_torque(system, x0, state)
     (mj_us, _), _ = time_mujoco(stiffen(mujoco_model(system)), system, x0, state.q, tau, 2000)
     meas = Measurement(0.0, state.q, state.dq, np.zeros((system.m, 6)))
     integral = ctl.initial_integral()

@@ -204,6 +204,12 @@ def _stats(us) -> tuple[float, float]:
     return float(np.median(us)), float(np.mean(us))
 
 
+def holding_torque(system, x0, state) -> np.ndarray:
+    """The joint torque that holds the box at rest at ``x0`` (the nominal model's eq. (6) at ẍ_c = 0), the
+    arms at ``state``'s joints."""
+    return position_torques(system, chain_terms(system, x0, np.zeros(6), state.q, state.dq), np.zeros(6))
+
+
 def time_mujoco(model, system, x_o, q, tau, steps: int):
     """``(median, mean)`` µs per ``mj_step`` over ``steps`` steps from the start state, and the box's drift (m)."""
     import mujoco
@@ -299,7 +305,7 @@ def ours(args) -> dict:
     x0 = np.asarray(box_task().reference(0.0)[0], float)
     plant, _ = Plant(system).resolved(DT, task_poses(box_task(), args.duration))
     state = plant.initial_state(x0)
-    tau = position_torques(system, chain_terms(system, x0, np.zeros(6), state.q, state.dq), np.zeros(6))
+    tau = holding_torque(system, x0, state)
     rest = time_plant(plant, x0, tau, args.plant_steps)
     return dict(rest=rest, loop=closed_loop(args.duration))
 
@@ -351,7 +357,7 @@ def main() -> None:
     system = ur5e_box_system(2)
     x0 = np.asarray(box_task().reference(0.0)[0], float)
     state = Plant(system).initial_state(x0)
-    tau = position_torques(system, chain_terms(system, x0, np.zeros(6), state.q, state.dq), np.zeros(6))
+    tau = holding_torque(system, x0, state)
     print("\nMuJoCo model (its URDF import, two arms attached, free box, two welds) against Pinocchio and the plant")
     for line in check(mujoco_model(system), system, x0, state.q, tau):
         print("  " + line)
