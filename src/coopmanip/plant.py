@@ -53,7 +53,7 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 
 from coopmanip.model.interface import KinematicsError
-from coopmanip.model.system import CooperativeSystem, chain_terms, joint_state, spatial_chain
+from coopmanip.model.system import CooperativeSystem, chain_terms, joint_state, spatial_chain, system_constant
 
 if TYPE_CHECKING:
     from coopmanip.model.spatial_chain import SpatialChain
@@ -174,9 +174,10 @@ def joint_friction(system: CooperativeSystem, dq) -> np.ndarray:
 
 def effort_limits(system: CooperativeSystem) -> np.ndarray:
     """Each joint's effort limit (N m, stacked, arm 1's first): an arm's ``effort_limit`` (a URDF's ``<limit
-    effort>``), ``inf`` where it gives none or zero and for arms without limits (the planar analytic arms)."""
-    return np.concatenate([np.asarray(getattr(a, "effort_limit", np.full(a.n, np.inf)), float).reshape(a.n)
-                           for a in system.arms])
+    effort>``), ``inf`` where it gives none or zero and for arms without limits (the planar analytic arms).
+    Read-only, made once per system (:func:`~coopmanip.model.system.system_constant`)."""
+    return system_constant(system, "effort_limits", lambda s: np.concatenate(
+        [np.asarray(getattr(a, "effort_limit", np.full(a.n, np.inf)), float).reshape(a.n) for a in s.arms]))
 
 
 def saturated_torque(system: CooperativeSystem, tau) -> np.ndarray:
@@ -202,9 +203,10 @@ def actuator_torque(system: CooperativeSystem, tau, *, saturate: bool = True) ->
 
 
 def deadzones(system: CooperativeSystem) -> np.ndarray:
-    """Each joint's actuator deadzone (stacked, arm 1's first): an arm's ``deadzone``, zero for arms without one."""
-    return np.concatenate([np.zeros(a.n) if getattr(a, "deadzone", None) is None else np.asarray(a.deadzone, float)
-                           for a in system.arms])
+    """Each joint's actuator deadzone (stacked, arm 1's first): an arm's ``deadzone``, zero for arms without one.
+    Read-only, made once per system (:func:`~coopmanip.model.system.system_constant`)."""
+    return system_constant(system, "deadzones", lambda s: np.concatenate(
+        [np.zeros(a.n) if getattr(a, "deadzone", None) is None else np.asarray(a.deadzone, float) for a in s.arms]))
 
 
 def check_speed(t: float, dq, dx_o, max_speed: float) -> None:

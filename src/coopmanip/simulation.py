@@ -376,8 +376,8 @@ def _simulate_spatial_compiled(plant, controller, steps, sensors, sensor_model, 
         d = plant.disturbance
         dist[0], dist[1], dist[2], dist[3] = d.amplitude, d.frequency, d.phase, 1.0
         center, width = float(d.center), float(d.width)
-    deadzone = deadzones(system)
-    limit = effort_limits(system) if plant.saturate else np.full(n_q, np.inf)
+    deadzone = np.array(deadzones(system))  # writable copies: the kernel's arrays are of one (writable) type
+    limit = np.array(effort_limits(system)) if plant.saturate else np.full(n_q, np.inf)
     fault = plant.fault
     carry = np.zeros(0, np.int64)
     if switch is not None:
