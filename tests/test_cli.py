@@ -157,6 +157,8 @@ def test_reproduce_quick_writes_the_report_and_every_case(tmp_path, capsys):
     assert main(["reproduce", "--quick", "--out", str(out), *SHORT, "-q"]) == 0
     printed = capsys.readouterr().out
     names = sorted(p.name for p in out.iterdir())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["repro"]  # the figures' staging folder is gone
+    assert len(list(out.glob("*/figures/*.png"))) >= 4 * 7 and list((out / "figures").glob("*.png"))
     cases = ["uarm2-full-game", "uarm2-full-lpv", "uarm2-under-game", "uarm2-under-game-nosqueeze",
              "uarm2-under-hybrid", "uarm2-under-lpv", "uarm2-under-lpv-nosqueeze"]
     assert set(cases) <= set(names) and "report.md" in names and "reproduce.json" in names
@@ -193,6 +195,26 @@ def test_reproduce_reports_a_failing_case_and_runs_the_others(tmp_path, capsys, 
     assert "## Failed cases" in report and "injected failure" in report
     data = json.loads((out / "reproduce.json").read_text())
     assert data["findings"]["hybrid_costs_more"]["ours"]["holds"] is None  # not evaluated without the case
+
+
+def test_a_design_that_fails_on_the_background_thread_fails_its_case_once_and_in_case_order(monkeypatch):
+    """The cases' designs build on a background thread, the cases run as their designs become ready: a design
+    that fails there is raised in its own case (built once for the case loop), the outcomes keep the case order."""
+    real, built = reproduce_module.build_design, []
+
+    def failing(scenario, **kwargs):
+        built.append(scenario.name)
+        if scenario.name == "uarm2-full-lpv":
+            raise SynthesisError("injected design failure")
+        return real(scenario, **kwargs)
+
+    monkeypatch.setattr(reproduce_module, "build_design", failing)
+    cases = ["uarm2-full-lpv", "uarm2-full-game"]
+    rep = reproduce_module.reproduce(cases=cases, quick=True, overrides=list(SHORT[1::2]))
+    assert [c.name for c in rep.cases] == cases
+    assert rep.cases[0].result is None and "injected design failure" in rep.cases[0].error
+    assert rep.cases[1].result is not None and rep.cases[1].error is None
+    assert built[:2].count("uarm2-full-lpv") == 1 and "uarm2-full-lpv" in built[:2]
 
 
 @pytest.mark.slow

@@ -157,6 +157,52 @@ def test_the_compile_notice_comes_on_a_cache_miss_only(tmp_path):
     assert run() == "[]"  # loaded from tmp_path/__pycache__: silent
 
 
+_BESIDE = """
+import json, sys
+from coopmanip.experiments.build import build_experiment
+from coopmanip.experiments.run import run_experiment
+from coopmanip.experiments.scenario import load_scenario
+from coopmanip.kernels.control import control
+result = run_experiment(build_experiment(load_scenario("uarm2-under-game", ["simulation.duration=0.05"])))
+stats = control.stats
+print(json.dumps({"hits": sum(stats.cache_hits.values()), "misses": sum(stats.cache_misses.values()),
+                  "indexes": [result.indexes.L2_x, result.indexes.E_tau, result.indexes.E_h_oS]}))
+"""
+
+
+@pytest.mark.slow
+def test_on_a_cache_miss_the_controller_compiles_in_a_second_process_and_the_loop_loads_it(tmp_path):
+    """The planar loop's first compile puts the controller kernel on the second core (jit.compile_beside): in a
+    fresh numba cache the run's own process loads ``control`` from the cache the second process wrote (no
+    miss), and the run gives the same indexes, bit for bit, as the same run in this process."""
+    from coopmanip.experiments.build import build_experiment
+    from coopmanip.experiments.run import run_experiment
+    from coopmanip.experiments.scenario import load_scenario
+
+    env = {"PYTHONPATH": SRC, "PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "NUMBA_CACHE_DIR": str(tmp_path / "nb"),
+           "COOPMANIP_CACHE": str(tmp_path / "cache")}
+    done = subprocess.run([sys.executable, "-c", _BESIDE], capture_output=True, text=True, env=env, timeout=900)
+    assert done.returncode == 0, done.stderr
+    seen = json.loads(done.stdout.strip().splitlines()[-1])
+    assert seen["misses"] == 0 and seen["hits"] >= 1, seen
+    here = run_experiment(build_experiment(load_scenario("uarm2-under-game", ["simulation.duration=0.05"])))
+    assert seen["indexes"] == [here.indexes.L2_x, here.indexes.E_tau, here.indexes.E_h_oS]
+
+
+def test_nothing_is_compiled_beside_for_a_cached_signature(monkeypatch):
+    """A signature in numba's cache (or compiled in this process) starts no second process."""
+    import coopmanip.jit as jit
+    from coopmanip.kernels.lanes import lu3
+
+    a = np.eye(3)
+    lu3(a)  # compiled (or loaded) here
+    started = []
+    monkeypatch.setattr(jit.subprocess, "Popen", lambda *a, **k: started.append(a))
+    assert jit.is_cached(lu3, jit.signature((a,)))
+    jit.compile_beside(lu3, [(a,)])
+    assert started == []
+
+
 def test_the_expected_compile_time_follows_the_kernel_family():
     from coopmanip.jit import COMPILE_SECONDS, compile_seconds
 

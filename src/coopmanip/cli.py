@@ -252,16 +252,28 @@ def _cmd_compare(args) -> int:
 
 def _cmd_reproduce(args) -> int:
     from coopmanip.experiments.reproduce import check_cases, reproduce
-    from coopmanip.io.report import REPORT_FILE, write_reproduction
+    from coopmanip.files import scratch_folder
+    from coopmanip.io.report import REPORT_FILE, start_drawing, write_reproduction
     from coopmanip.io.results import claim_out_dir
     from coopmanip.io.text import reproduction_text
 
     check_cases(quick=args.quick, overrides=args.set)  # every case's overrides are valid before anything runs
-    with claim_out_dir(Path(args.out), overwrite=args.force) as out:
-        rep = reproduce(quick=args.quick, overrides=args.set, on_case=_case_status(args.quiet))
-        command = "coopmanip " + " ".join(shlex.quote(a) for a in (args.argv or []))
-        path, warnings = write_reproduction(rep, out, overwrite=args.force, figures=not args.no_figures,
-                                            command=command)
+    with claim_out_dir(Path(args.out), overwrite=args.force) as out, scratch_folder(out) as staging:
+        drawings = []  # the figures draw on the other cores while the diagnostics run
+
+        def draw(cases) -> None:
+            if not args.no_figures:
+                drawings.append(start_drawing(cases, staging))
+
+        try:
+            rep = reproduce(quick=args.quick, overrides=args.set, on_case=_case_status(args.quiet), on_cases=draw)
+            command = "coopmanip " + " ".join(shlex.quote(a) for a in (args.argv or []))
+            path, warnings = write_reproduction(rep, out, overwrite=args.force, figures=not args.no_figures,
+                                                command=command, drawing=drawings[0] if drawings else None)
+        except BaseException:
+            for drawing in drawings:
+                drawing.cancel()
+            raise
     for w in warnings:
         _warn(w)
     print(reproduction_text(rep))

@@ -40,7 +40,7 @@ except ImportError:  # pragma: no cover  (Windows)
     fcntl = None
 
 __all__ = ["atomic_file", "write_bytes_atomic", "Terminated", "sigterm_unwinds", "terminated", "check_terminated",
-           "Busy", "claimed", "remove_stale_files", "sibling_name",
+           "Busy", "claimed", "remove_stale_files", "sibling_name", "scratch_folder",
            "plain_name", "PLAIN_NAME", "OUTPUT_RECORD", "OUTPUT_RECORD_FORMAT", "record_output", "add_to_record",
            "foreign_entry", "default_cache_dir"]
 
@@ -162,6 +162,18 @@ _TEMPORARY_FILE = re.compile(r"\..+\.[0-9a-f]{8}\.tmp(\.[^.]*)?")
 def sibling_name(path: Path, kind: str) -> Path:
     """A fresh hidden name beside the folder ``path``: ``.NAME.HEX.tmp`` (``kind="tmp"``) or ``.NAME.HEX.old``."""
     return path.with_name(f".{path.name}.{secrets.token_hex(6)}.{kind}")
+
+
+@contextlib.contextmanager
+def scratch_folder(path: Path) -> Iterator[Path]:
+    """A fresh hidden folder beside the output folder ``path`` (:func:`sibling_name`, so that a killed
+    writer's is removed as its other temporaries are), for files to be moved into the output; removed on exit."""
+    folder = sibling_name(Path(path), "tmp")
+    folder.mkdir()
+    try:
+        yield folder
+    finally:
+        _remove(folder)
 
 
 def _remove(entry: Path) -> None:

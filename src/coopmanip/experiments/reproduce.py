@@ -13,7 +13,9 @@ run keeps its full length, so the indexes stay comparable with the paper's.
 from __future__ import annotations
 
 import functools
+import threading
 import time
+from concurrent.futures import FIRST_COMPLETED, Future, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
@@ -32,7 +34,13 @@ from coopmanip.experiments.reference import (
     within_factor,
 )
 from coopmanip.experiments.run import RunResult, run_experiment
-from coopmanip.experiments.scenario import FRICTION_CALIBRATION, VISCOUS_PER_COULOMB, ScenarioError, load_scenario
+from coopmanip.experiments.scenario import (
+    FRICTION_CALIBRATION,
+    VISCOUS_PER_COULOMB,
+    LpvSpec,
+    ScenarioError,
+    load_scenario,
+)
 from coopmanip.experiments.synthesis import GameTheoryRecord, PdRecord
 from coopmanip.model.arm import KinematicsError
 from coopmanip.model.system import SystemError_
@@ -214,32 +222,49 @@ def reproduce(
     overrides: Sequence[str] = (),
     cache_dir: Path | None = None,
     on_case: Callable[[str, str], None] | None = None,
+    on_cases: Callable[[Sequence[CaseOutcome]], None] | None = None,
 ) -> Reproduction:
     """Run the paper cases (see the module docstring).
 
     ``overrides`` apply to every case; ``on_case(name, stage)`` is called with the
-    stages "build", "simulate" and "done" / "failed: <error>" (for progress display).
+    stages "build", "simulate" and "done" / "failed: <error>" (for progress display);
+    ``on_cases(outcomes)`` once the cases have run, before the diagnostics (the command
+    line starts drawing the figures there).
     """
-    outcomes = []
+    outcomes: dict[str, CaseOutcome] = {}
     designs = _Designs(cache_dir)
+    scenarios = {}
     for name in cases:
+        try:
+            scenarios[name] = load_scenario(name, case_overrides(name, quick=quick, overrides=overrides))
+        except CASE_ERRORS as err:
+            outcomes[name] = _failed(name, err, 0.0, on_case)
+    # the designs build on a background thread, those that solve no LMIs first; each case runs as soon as its
+    # design is ready (in case order among the ready ones), so the first run and the kernels' compile start
+    # at once; the outcomes keep the case order
+    designs.prepare(sorted(scenarios.values(), key=lambda s: isinstance(s.controller, LpvSpec)))
+    remaining = list(scenarios)
+    while remaining:
+        if not any(designs.ready(scenarios[n]) for n in remaining):
+            designs.wait_any([scenarios[n] for n in remaining])
+        name = next((n for n in remaining if designs.ready(scenarios[n])), remaining[0])
+        remaining.remove(name)
         start = time.perf_counter()
         try:
             if on_case:
                 on_case(name, "build")
-            scenario = load_scenario(name, case_overrides(name, quick=quick, overrides=overrides))
-            experiment = designs.experiment(scenario)
+            experiment = designs.experiment(scenarios[name])
             if on_case:
                 on_case(name, "simulate")
             result = run_experiment(experiment)
-            outcomes.append(CaseOutcome(name, result, None, time.perf_counter() - start))
+            outcomes[name] = CaseOutcome(name, result, None, time.perf_counter() - start)
             if on_case:
                 on_case(name, "done")
         except CASE_ERRORS as err:
-            message = str(err).replace("\n", "; ")
-            outcomes.append(CaseOutcome(name, None, f"{type(err).__name__}: {message}", time.perf_counter() - start))
-            if on_case:
-                on_case(name, f"failed: {message}")
+            outcomes[name] = _failed(name, err, time.perf_counter() - start, on_case)
+    outcomes = [outcomes[name] for name in cases]
+    if on_cases:
+        on_cases(tuple(outcomes))
     ours = {c.name: c.values for c in outcomes if c.values is not None}
     if on_case:
         on_case("diagnostics", "simulate")
@@ -253,20 +278,84 @@ def reproduce(
     )
 
 
+def _failed(name: str, err: Exception, wall_s: float, on_case) -> CaseOutcome:
+    message = str(err).replace("\n", "; ")
+    if on_case:
+        on_case(name, f"failed: {message}")
+    return CaseOutcome(name, None, f"{type(err).__name__}: {message}", wall_s)
+
+
 class _Designs:
     """The designs of one reproduction by :func:`~coopmanip.experiments.build.design_inputs`: the diagnostics'
     variants of a case (another plant, sensors, disturbance) share its design instead of re-checking the path
-    and re-certifying the quasi-LPV law dozens of times. A failed design is not kept (it raises again)."""
+    and re-certifying the quasi-LPV law dozens of times. A failed design is not kept (it raises again).
+
+    :meth:`prepare` builds the cases' designs on a background thread, so that their path checks and syntheses
+    (seconds each on a first run) overlap the first simulation, which waits on the kernels' first compile (the
+    compile runs beside it, in a second process, and numba's LLVM work releases the GIL)."""
 
     def __init__(self, cache_dir: Path | None):
         self.cache_dir = cache_dir
-        self._made: dict[str, Design] = {}
+        self._made: dict[str, Future] = {}
+        self._lock = threading.Lock()
+
+    def prepare(self, scenarios: Sequence) -> None:
+        """Start building the designs of ``scenarios``, in order, on one background thread (a design that
+        fails is left to :meth:`design`, which raises its error in its case)."""
+        todo = []
+        with self._lock:
+            for scenario in scenarios:
+                key = design_inputs(scenario)
+                if key not in self._made:
+                    self._made[key] = Future()
+                    todo.append((scenario, self._made[key]))
+
+        def build_all() -> None:
+            for scenario, future in todo:
+                self._build(scenario, future)
+
+        threading.Thread(target=build_all, name="coopmanip-designs", daemon=True).start()
+
+    def ready(self, scenario) -> bool:
+        """Whether the design of ``scenario`` is built (or failed)."""
+        with self._lock:
+            future = self._made.get(design_inputs(scenario))
+        return future is not None and future.done()
+
+    def wait_any(self, scenarios: Sequence) -> None:
+        """Wait until one of the designs of ``scenarios`` is built or has failed."""
+        with self._lock:
+            futures = [f for f in (self._made.get(design_inputs(s)) for s in scenarios) if f is not None]
+        if futures:
+            wait(futures, return_when=FIRST_COMPLETED)
+
+    def _build(self, scenario, future: Future) -> None:
+        try:
+            future.set_result(build_design(scenario, cache_dir=self.cache_dir))
+        except BaseException as err:  # noqa: BLE001  (raised to the caller of design())
+            future.set_exception(err)
+
+    def design(self, scenario) -> Design:
+        """The design of ``scenario``: built once, here or on the background thread (then waited for). A failure
+        is raised to the first caller that asks for it and forgotten, so that the next call builds, and raises,
+        again."""
+        key = design_inputs(scenario)
+        with self._lock:
+            future, owner = self._made.get(key), False
+            if future is None:
+                future, owner = self._made.setdefault(key, Future()), True
+        if owner:
+            self._build(scenario, future)
+        try:
+            return future.result()
+        except BaseException:
+            with self._lock:
+                if self._made.get(key) is future:
+                    del self._made[key]
+            raise
 
     def experiment(self, scenario):
-        key = design_inputs(scenario)
-        if key not in self._made:
-            self._made[key] = build_design(scenario, cache_dir=self.cache_dir)
-        return build_experiment(scenario, design=self._made[key])
+        return build_experiment(scenario, design=self.design(scenario))
 
 
 def _run(name: str, extra: Sequence[str], *, quick: bool, overrides: Sequence[str], cache_dir: Path | None,

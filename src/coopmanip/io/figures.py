@@ -46,6 +46,8 @@ __all__ = [
     "squeeze_comparison_figure",
     "comparison_figure",
     "render_all",
+    "start_render",
+    "Rendering",
 ]
 
 #: File names written by :func:`write_run_figures`, in order.
@@ -505,40 +507,65 @@ def _render(job) -> Any:
     return function(*args, **kwargs)
 
 
-def render_all(jobs: Sequence[tuple[Callable, tuple, dict]], *, workers: int | None = None) -> list[Any]:
-    """Run figure jobs ``(function, args, kwargs)`` (module-level functions such as :func:`write_run_figures`)
-    on ``workers`` processes (default: one per core, at most one per job; 1: in this process) and return, in
-    job order, each job's result or the exception it raised.
+class Rendering:
+    """Figure jobs started by :func:`start_render`: :meth:`results` waits for them (in job order, each job's
+    result or the exception it raised); :meth:`cancel` drops the jobs not started and waits for the others."""
+
+    def __init__(self, jobs: Sequence[tuple[Callable, tuple, dict]], workers: int):
+        self._jobs, self._pool, self._futures = list(jobs), None, []
+        if workers <= 1:
+            return
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        methods = multiprocessing.get_all_start_methods()
+        context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_quiet_worker)
+        try:
+            self._futures = [self._pool.submit(_render, job) for job in self._jobs]
+        except BaseException:
+            self.cancel()
+            raise
+
+    def results(self) -> list[Any]:
+        out = []
+        if self._pool is None:  # one worker: in this process, now
+            for job in self._jobs:
+                try:
+                    out.append(_render(job))
+                except Exception as err:  # noqa: BLE001  (returned to the caller, who decides)
+                    out.append(err)
+            return out
+        try:
+            for future in self._futures:
+                try:
+                    out.append(future.result())
+                except Exception as err:  # noqa: BLE001
+                    out.append(err)
+        except BaseException:  # Ctrl-C, SIGTERM: drop the jobs not started, let the running ones finish, unwind
+            self.cancel()
+            raise
+        self._pool.shutdown(wait=True)
+        return out
+
+    def cancel(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+def start_render(jobs: Sequence[tuple[Callable, tuple, dict]], *, workers: int | None = None) -> Rendering:
+    """Start figure jobs ``(function, args, kwargs)`` (module-level functions such as :func:`write_run_figures`)
+    on ``workers`` processes (default: one per core, at most one per job; 1: in this process, when the results
+    are asked for) and return at once, so that the caller goes on while they draw.
 
     A figure depends only on its inputs, so the files are the same bytes whichever process draws them; the
     workers start from a clean interpreter (``forkserver``/``spawn``, never a fork of this process's threads).
     """
     jobs = list(jobs)
     workers = min(len(jobs), os.cpu_count() or 1) if workers is None else min(workers, len(jobs))
-    if workers <= 1:
-        out = []
-        for job in jobs:
-            try:
-                out.append(_render(job))
-            except Exception as err:  # noqa: BLE001  (returned to the caller, who decides)
-                out.append(err)
-        return out
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
+    return Rendering(jobs, workers)
 
-    methods = multiprocessing.get_all_start_methods()
-    context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_quiet_worker)
-    try:
-        futures = [pool.submit(_render, job) for job in jobs]
-        out = []
-        for future in futures:
-            try:
-                out.append(future.result())
-            except Exception as err:  # noqa: BLE001
-                out.append(err)
-    except BaseException:  # Ctrl-C, SIGTERM: drop the jobs not started, let the running ones finish, unwind
-        pool.shutdown(wait=True, cancel_futures=True)
-        raise
-    pool.shutdown(wait=True)
-    return out
+
+def render_all(jobs: Sequence[tuple[Callable, tuple, dict]], *, workers: int | None = None) -> list[Any]:
+    """:func:`start_render`, then wait: in job order, each job's result or the exception it raised."""
+    return start_render(jobs, workers=workers).results()

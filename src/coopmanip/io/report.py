@@ -15,11 +15,12 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as _dt
+import os
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 from coopmanip.experiments.reference import FINDINGS, FITTED_NUMBERS, PAPER_CASES, PREDICTED_NUMBERS, within_factor
-from coopmanip.experiments.reproduce import Reproduction
+from coopmanip.experiments.reproduce import CaseOutcome, Reproduction
 from coopmanip.experiments.scenario import (
     DEFAULT_COMPENSATION_COULOMB,
     DEFAULT_COMPENSATION_VISCOUS,
@@ -39,7 +40,8 @@ from coopmanip.io.results import (
     write_run_files,
 )
 
-__all__ = ["REPORT_FILE", "REPRODUCE_FILE", "table_rows", "render_report", "write_reproduction"]
+__all__ = ["REPORT_FILE", "REPRODUCE_FILE", "table_rows", "render_report", "write_reproduction", "Drawing",
+           "start_drawing"]
 
 REPORT_FILE, REPRODUCE_FILE = "report.md", "reproduce.json"
 REPRODUCE_FORMAT = "coopmanip-reproduction/1"
@@ -316,11 +318,11 @@ def render_report(rep: Reproduction, *, command: str | None = None) -> str:
     return "\n".join(out)
 
 
-def _comparison_figures(rep: Reproduction, figures_dir: Path) -> list[tuple]:
+def _comparison_figures(cases: Sequence[CaseOutcome], figures_dir: Path) -> list[tuple]:
     """The jobs of the comparisons across cases (:func:`coopmanip.io.figures.render_all`'s form)."""
     from coopmanip.io.figures import comparison_figure, squeeze_comparison_figure
 
-    runs = {c.name: c.result.arrays for c in rep.cases if c.result is not None}
+    runs = {c.name: c.result.arrays for c in cases if c.result is not None}
     figures_dir.mkdir(exist_ok=True)
     jobs = []
     for config in ("full", "under"):
@@ -337,43 +339,74 @@ def _comparison_figures(rep: Reproduction, figures_dir: Path) -> list[tuple]:
     return jobs
 
 
-def _draw(rep: Reproduction, tmp: Path) -> tuple[dict[str, tuple[list[Path], list[str]]], list[str]]:
-    """Every figure of the reproduction (each case's four, then the comparisons), drawn on all cores
-    (:func:`coopmanip.io.figures.render_all`): per case its paths and warnings, and the comparisons' warnings."""
-    try:
-        from coopmanip.io.figures import render_all, write_run_figures
-    except ImportError as err:
+class Drawing:
+    """The reproduction's figures (each case's four, then the comparisons) being drawn on all cores into
+    ``directory`` (:func:`start_drawing`), so that ``coopmanip reproduce`` draws them while its diagnostics run."""
+
+    def __init__(self, cases: Sequence[CaseOutcome], directory: Path):
+        self.directory, self.names, self.skipped, self.rendering = directory, [c.name for c in cases], None, None
+        try:
+            from coopmanip.io.figures import start_render, write_run_figures
+        except ImportError as err:
+            self.skipped = f"the figures module is not available ({err})"
+            return
+        jobs = []
+        for case in cases:
+            arrays, model, keywords = run_figure_inputs(case.result)
+            case_dir = directory / case.name / FIGURES_DIR
+            case_dir.mkdir(parents=True)
+            jobs.append((write_run_figures, (arrays, case_dir), {"model": model, **keywords}))
+        self.rendering = start_render(jobs + _comparison_figures(cases, directory / "figures"))
+
+    def finish(self, tmp: Path) -> tuple[dict[str, tuple[list[Path], list[str]]], list[str]]:
+        """Wait for the figures and move them into ``tmp`` (the output's temporary folder, on the same file
+        system): per case its paths and warnings, and the comparisons' warnings."""
         check_terminated()
-        why = f"the figures module is not available ({err})"
-        return ({c.name: ([], [f"figures skipped: {why}"]) for c in rep.cases if c.result is not None},
-                [f"comparison figures skipped: {why}"])
-    cases = [c for c in rep.cases if c.result is not None]
-    jobs = []
-    for case in cases:
-        arrays, model, keywords = run_figure_inputs(case.result)
-        directory = tmp / case.name / FIGURES_DIR
-        directory.mkdir(parents=True)
-        jobs.append((write_run_figures, (arrays, directory), {"model": model, **keywords}))
-    comparisons = _comparison_figures(rep, tmp / "figures")
-    results = render_all(jobs + comparisons)
-    check_terminated()
-    drawn, warnings = {}, []
-    for case, result in zip(cases, results):  # a figure is not worth losing the runs
-        drawn[case.name] = (([], [f"figures skipped: {type(result).__name__}: {result}"])
-                            if isinstance(result, Exception) else ([Path(p) for p in result], []))
-    for result in results[len(cases):]:
-        if isinstance(result, Exception):
-            warnings.append(f"comparison figure skipped: {type(result).__name__}: {result}")
-    return drawn, warnings
+        if self.rendering is None:
+            return ({name: ([], [f"figures skipped: {self.skipped}"]) for name in self.names},
+                    [f"comparison figures skipped: {self.skipped}"])
+        results = self.rendering.results()
+        check_terminated()
+        if tmp != self.directory:
+            for name in [*self.names, None]:
+                source, target = ((self.directory / name / FIGURES_DIR, tmp / name / FIGURES_DIR) if name
+                                  else (self.directory / "figures", tmp / "figures"))
+                target.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(source, target)
+
+        def moved(path) -> Path:
+            return tmp / Path(path).relative_to(self.directory)
+
+        drawn, warnings = {}, []
+        for name, result in zip(self.names, results):  # a figure is not worth losing the runs
+            drawn[name] = (([], [f"figures skipped: {type(result).__name__}: {result}"])
+                           if isinstance(result, Exception) else ([moved(p) for p in result], []))
+        for result in results[len(self.names):]:
+            if isinstance(result, Exception):
+                warnings.append(f"comparison figure skipped: {type(result).__name__}: {result}")
+        return drawn, warnings
+
+    def cancel(self) -> None:
+        if self.rendering is not None:
+            self.rendering.cancel()
+
+
+def start_drawing(cases: Sequence[CaseOutcome], directory: Path) -> Drawing:
+    """Start drawing the figures of the cases that ran into ``directory`` (an empty folder next to the output
+    folder): returns at once; :func:`write_reproduction` (given the drawing) waits for them and moves them in."""
+    return Drawing([c for c in cases if c.result is not None], directory)
 
 
 def write_reproduction(rep: Reproduction, out_dir: Path, *, overwrite: bool = False, figures: bool = True,
-                       command: str | None = None) -> tuple[Path, list[str]]:
-    """Write the reproduction directory atomically; returns ``(DIR, warnings)``."""
+                       command: str | None = None, drawing: Drawing | None = None) -> tuple[Path, list[str]]:
+    """Write the reproduction directory atomically; returns ``(DIR, warnings)``. ``drawing``: the figures, when
+    the caller started them already (:func:`start_drawing`, on the same cases); otherwise they are drawn here."""
     out_dir = Path(out_dir).expanduser().absolute()
     warnings: list[str] = []
     with atomic_directory(out_dir, overwrite=overwrite) as tmp:
-        drawn, comparison_warnings = _draw(rep, tmp) if figures else ({}, [])
+        if figures and drawing is None:
+            drawing = start_drawing(rep.cases, tmp)
+        drawn, comparison_warnings = drawing.finish(tmp) if figures else ({}, [])
         for case in rep.cases:
             if case.result is None:
                 continue

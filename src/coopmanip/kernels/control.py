@@ -76,9 +76,9 @@ class ControlWork(NamedTuple):
     bad: np.ndarray  # (L,)
 
 
-@njit(cache=True, error_model="numpy")
 def control_work(m, L, ctrl):
-    """Work arrays for ``m`` arms and ``L`` lanes, and the constants derived from ``ctrl``.
+    """Work arrays for ``m`` arms and ``L`` lanes, and the constants derived from ``ctrl`` (in Python:
+    allocated once per run, and a compiled allocator would add its own compile).
 
     ``(Â Âᵀ)⁻¹`` is formed column by column by solving (Â Âᵀ is the constant second-difference
     matrix of the consecutive-difference basis); T11 and R are LU-factorised once.
@@ -88,14 +88,7 @@ def control_work(m, L, ctrl):
     nr = 3 + n_pas
     AAinv = np.zeros((ns, ns))
     for c in range(ns):
-        AA = np.zeros((ns, ns))
-        for j in range(m - 1):
-            for k in range(3):
-                AA[3 * j + k, 3 * j + k] = 2.0
-                if j > 0:
-                    AA[3 * j + k, 3 * (j - 1) + k] = -1.0
-                if j < m - 2:
-                    AA[3 * j + k, 3 * (j + 1) + k] = -1.0
+        AA = 2.0 * np.eye(ns) - np.eye(ns, k=3) - np.eye(ns, k=-3)
         col = np.zeros(ns)
         col[c] = 1.0
         solve_small(AA, col, ns)
@@ -103,12 +96,13 @@ def control_work(m, L, ctrl):
     T11_lu, T11_perm = lu3(ctrl.law.T11)
     R_lu, R_perm = lu3(ctrl.law.R)
     return ControlWork(
-        chain_work(m, L), np.zeros((3, L)), np.zeros((3, L)), np.zeros((m, 3, 3, L)), np.zeros((m, 3, 3, L)),
-        np.zeros((m, 3, 3, L)), np.zeros((3, 3, L)), np.zeros((3, 3, L)), np.zeros((3, L)), np.zeros((3, L)),
-        np.zeros((3, L)), np.zeros((6, 6, L)), np.zeros((6, L)), np.zeros((4, L)), np.zeros((nr, nq, L)),
-        np.zeros((nr, nr, L)), np.zeros((nr, L)), np.zeros((nq, L)), np.zeros((nq, ns, L)), np.zeros((ns, L)),
-        np.zeros((n_pas, n_pas)), np.zeros(n_pas), AAinv, T11_lu, T11_perm, R_lu, R_perm, np.zeros((3, 3)),
-        np.zeros(L),
+        chain=chain_work(m, L), x=np.zeros((3, L)), v=np.zeros((3, L)), Bq=np.zeros((m, 3, 3, L)),
+        Bqd=np.zeros((m, 3, 3, L)), G=np.zeros((m, 3, 3, L)), Mbar=np.zeros((3, 3, L)), Cbar=np.zeros((3, 3, L)),
+        gbar=np.zeros((3, L)), ddxc=np.zeros((3, L)), tv1=np.zeros((3, L)), X=np.zeros((6, 6, L)),
+        y=np.zeros((6, L)), fb=np.zeros((4, L)), Lm=np.zeros((nr, nq, L)), LLt=np.zeros((nr, nr, L)),
+        rl=np.zeros((nr, L)), ho=np.zeros((nq, L)), DtAt=np.zeros((nq, ns, L)), lamS=np.zeros((ns, L)),
+        Dn=np.zeros((n_pas, n_pas)), rn=np.zeros(n_pas), AAinv=AAinv, T11_lu=T11_lu, T11_perm=T11_perm,
+        R_lu=R_lu, R_perm=R_perm, ref=np.zeros((3, 3)), bad=np.zeros(L),
     )
 
 

@@ -34,6 +34,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from coopmanip.jit import compile_beside, is_cached, signature
 from coopmanip.kernels.control import ControlWork, control, control_work, reference
 from coopmanip.kernels.lanes import lane_kernel, normal_pair
 from coopmanip.kernels.layout import (
@@ -246,7 +247,6 @@ class Work(NamedTuple):
     sensors: SensorWork  # the sensors' filter states
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
 def run_lanes(St, Sn, ctrl, D, shared, sensors, hz, nv, out, rec, faults, recovery):
     """The closed loop of ``L`` lanes (``St``: true plants, ``D``: disturbances, ``sensors``: noise).
 
@@ -255,20 +255,32 @@ def run_lanes(St, Sn, ctrl, D, shared, sensors, hz, nv, out, rec, faults, recove
     when it is detected (SPEC §7). Only the first ``nv`` lanes count (the others pad a
     block). Writes ``out`` (:class:`~coopmanip.kernels.layout.IndexArrays`) and, if
     ``rec.x_o`` has ``steps + 1`` rows, the trajectories into ``rec``. Allocates the work
-    arrays, then runs :func:`_closed_loop`, which needs no reference counting. No two
-    arrays passed may overlap (the loop is compiled with ``noalias`` arguments).
+    arrays here, in Python (a compiled allocator would re-compile the whole loop it calls),
+    then runs :func:`_closed_loop`, which needs no reference counting. No two arrays passed
+    may overlap (the loop is compiled with ``noalias`` arguments).
     """
     m, L = St.base.shape[0], St.base.shape[2]
     nq = 3 * m
     nc, nb = max(ctrl.controlled.shape[0], 1), max(recovery.after.controlled.shape[0], 1)
-    T = LoopWork(np.empty((3, L)), np.zeros((3, L)), np.empty((nq, L)), np.zeros((nq, L)), np.zeros((nq, L)),
-                 np.zeros((nq, L)), np.zeros((nq, L)), np.zeros((nq, L)), np.zeros((nq, L)), np.zeros((nq, L)),
-                 np.zeros((nq, L)), np.zeros((3 * nq, L)), np.zeros((nc, L)), np.zeros((nc, L)), np.zeros((nb, L)),
-                 np.zeros((nb, L)), np.zeros((8, 3, L)), np.zeros((5, L)), np.zeros((4, L)), np.zeros((2, 3)),
-                 np.ones(L, dtype=np.bool_))
-    Sw = SensorWork(np.zeros((nq, L)), np.zeros((nq, L)), np.zeros((nq, L)), np.zeros((4, L)))
-    work = Work(chain_work(m, L), control_work(m, L, ctrl), control_work(m, L, recovery.after), T, Sw)
-    _closed_loop(St, Sn, ctrl, D, shared, sensors, hz, nv, out, rec, faults, recovery, work)
+    T = LoopWork(
+        x=np.empty((3, L)), v=np.zeros((3, L)), q=np.empty((nq, L)), tau=np.zeros((nq, L)),
+        tau_applied=np.zeros((nq, L)), tau_after=np.zeros((nq, L)), td=np.zeros((nq, L)), h=np.zeros((nq, L)),
+        qm=np.zeros((nq, L)), dqm=np.zeros((nq, L)), hm=np.zeros((nq, L)), Z=np.zeros((3 * nq, L)),
+        integral=np.zeros((nc, L)), lam=np.zeros((nc, L)), integral_after=np.zeros((nb, L)),
+        lam_after=np.zeros((nb, L)), rk=np.zeros((8, 3, L)), flags=np.zeros((5, L)), hs=np.zeros((4, L)),
+        ref=np.zeros((2, 3)), alive=np.ones(L, dtype=np.bool_))
+    Sw = SensorWork(q_prev=np.zeros((nq, L)), dq_f=np.zeros((nq, L)), h_f=np.zeros((nq, L)), hs=np.zeros((4, L)))
+    work = Work(chain=chain_work(m, L), control=control_work(m, L, ctrl),
+                control_after=control_work(m, L, recovery.after), loop=T, sensors=Sw)
+    args = (St, Sn, ctrl, D, shared, sensors, hz, nv, out, rec, faults, recovery, work)
+    if not _closed_loop.overloads and not is_cached(_closed_loop, signature(args)):
+        # the controller is half the loop's compile: compile it on the second core meanwhile (the
+        # argument lists of the two calls in _digital_controller; another list only costs time)
+        compile_beside(control, [
+            (Sn, ctrl, work.control, 0.0, T.qm, T.dqm, T.hm, T.integral, T.tau, T.lam, T.flags[1]),
+            (Sn, recovery.after, work.control_after, 0.0, T.qm, T.dqm, T.hm, T.integral_after, T.tau_after,
+             T.lam_after, T.flags[4])])
+    _closed_loop(*args)
 
 
 @njit(cache=True, inline="always", error_model="numpy")

@@ -51,15 +51,15 @@ class ChainWork(NamedTuple):
     rhs: np.ndarray  # (n_q, L) right-hand side, then h
 
 
-@njit(cache=True, error_model="numpy")
 def chain_work(m, L):
     """Work arrays of :class:`ChainWork` for ``m`` arms and ``L`` lanes."""
     nq = 3 * m
     return ChainWork(
-        np.zeros((nq, L)), np.zeros((nq, L)), np.zeros((m, 4, L)), np.zeros((m, 2, L)), np.zeros((m, 3, 3, L)),
-        np.zeros((m, 3, 3, L)), np.zeros((m, 2, 3, L)), np.zeros((m, 3, 3, L)), np.zeros((m, 3, 3, L)),
-        np.zeros((m, 3, L)), np.zeros((m, 3, L)), np.zeros((m, 3, 3, L)), np.zeros((m, 3, 3, L)),
-        np.zeros((m, 3, L)), np.zeros((m, 3, L)), np.zeros((m, L)), np.zeros((nq, nq, L)), np.zeros((nq, L)),
+        q=np.zeros((nq, L)), dq=np.zeros((nq, L)), trig=np.zeros((m, 4, L)), lever=np.zeros((m, 2, L)),
+        Jt=np.zeros((m, 3, 3, L)), Jti=np.zeros((m, 3, 3, L)), Jtd=np.zeros((m, 2, 3, L)), M=np.zeros((m, 3, 3, L)),
+        C=np.zeros((m, 3, 3, L)), g=np.zeros((m, 3, L)), bias=np.zeros((m, 3, L)), Minv=np.zeros((m, 3, 3, L)),
+        JMJ=np.zeros((m, 3, 3, L)), vel_product=np.zeros((m, 3, L)), friction=np.zeros((m, 3, L)),
+        bad=np.zeros((m, L)), schur=np.zeros((nq, nq, L)), rhs=np.zeros((nq, L)),
     )
 
 
