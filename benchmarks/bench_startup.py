@@ -4,6 +4,7 @@ here is asserted).
     python benchmarks/bench_startup.py --baseline /tmp/baseline/src          # both targets, HEAD and a baseline
     python benchmarks/bench_startup.py --repeat 3 --skip-reproduce           # the planar run only
     python benchmarks/bench_startup.py --cold                                # + a cold compile (minutes)
+    python benchmarks/bench_startup.py --fresh                               # README command 1 from scratch
 
 Each command runs in a fresh process (``python -m coopmanip.cli``) with ``PYTHONPATH`` set to the source tree
 measured: this checkout's ``src`` and, with ``--baseline``, another tree (e.g. ``git archive`` of the commit
@@ -19,7 +20,10 @@ deletes the trees' ``.pyc`` files first).
 
 Targets: warm ``coopmanip reproduce`` ≤ 15 s; warm ``coopmanip run uarm2-full-game --out D --no-figures``
 ≤ 1.5 s. ``--cold`` runs the planar command once with an empty numba cache (``NUMBA_CACHE_DIR``) to measure
-the one-time compilation (and show the compile line).
+the one-time compilation (and show the compile line). ``--fresh`` times README command 1 as a new user meets it
+(target ≤ 120 s): a clone of this checkout's ``HEAD``, a new virtual environment, no pip cache
+(``PIP_NO_CACHE_DIR=1``: every wheel fetched from the configured index), an empty coopmanip cache, then
+``python3 -m pip install -e . && coopmanip reproduce --out runs/reproduce``; pip's time is reported apart.
 """
 
 from __future__ import annotations
@@ -36,7 +40,7 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parents[1] / "src"
-TARGETS = {"reproduce": 15.0, "run": 1.5}
+TARGETS = {"reproduce": 15.0, "run": 1.5, "fresh": 120.0}
 
 
 def machine() -> str:
@@ -66,7 +70,11 @@ def main() -> None:
     ap.add_argument("--no-bytecode", action="store_true",
                     help="delete the trees' .pyc files instead of byte-compiling them (under "
                          "PYTHONDONTWRITEBYTECODE=1 every run then compiles coopmanip's modules from source)")
+    ap.add_argument("--fresh", action="store_true", help="only README command 1 in a new clone and venv")
     args = ap.parse_args()
+    if args.fresh:
+        fresh()
+        return
     trees = {"this checkout": HERE} | ({"baseline": args.baseline.resolve()} if args.baseline else {})
     print(f"machine: {machine()}")
     for src in trees.values():
@@ -110,6 +118,32 @@ def main() -> None:
                 wall, cpu, err = timed(src, run_args[:-1], env_extra={"NUMBA_CACHE_DIR": str(cache)})
                 line = next((ln for ln in err.splitlines() if "compiling" in ln), "(no compile line)")
                 print(f"  {name:14s} {wall:.1f} s wall, {cpu:.1f} s CPU (load {load:.1f}); {line.strip()}")
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def fresh() -> None:
+    """README command 1 from scratch (module docstring), timed as a whole and pip apart."""
+    repo = HERE.parent
+    print(f"machine: {machine()}; load {os.getloadavg()[0]:.1f}; {repo} at "
+          + subprocess.run(["git", "-C", str(repo), "rev-parse", "--short", "HEAD"], capture_output=True,
+                           text=True).stdout.strip())
+    work = Path(tempfile.mkdtemp(prefix="bench-fresh-"))
+    try:
+        subprocess.run(["git", "clone", "-q", str(repo), str(work / "repo")], check=True)
+        subprocess.run([sys.executable, "-m", "venv", str(work / "venv")], check=True)
+        env = {**os.environ, "PATH": f"{work / 'venv' / 'bin'}{os.pathsep}{os.environ['PATH']}",
+               "PIP_NO_CACHE_DIR": "1", "COOPMANIP_CACHE": str(work / "cache")}
+        env.pop("NUMBA_CACHE_DIR", None)
+        env.pop("PYTHONPATH", None)
+        start = time.perf_counter()
+        subprocess.run(["python3", "-m", "pip", "install", "-q", "-e", "."], cwd=work / "repo", env=env, check=True)
+        pip = time.perf_counter() - start
+        subprocess.run(["coopmanip", "reproduce", "--out", "runs/reproduce", "-q"], cwd=work / "repo", env=env,
+                       check=True, stdout=subprocess.DEVNULL)
+        total = time.perf_counter() - start
+        print(f"README command 1: {total:.1f} s (target ≤ {TARGETS['fresh']:.0f} s): pip install {pip:.1f} s, "
+              f"coopmanip reproduce {total - pip:.1f} s (first compile included)")
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

@@ -10,6 +10,10 @@ compiles only the kernels it calls: a planar run the closed loop of
 :mod:`coopmanip.model.chain_kernels`, the rigid-body kernels and the compiled spatial loop of
 :mod:`coopmanip.controllers.spatial_loop` (their modules are imported only for spatial systems;
 a spatial run's first compile took 136 s of CPU, 227 s of wall time at a load average of 3).
+
+numba compiles one kernel at a time, in one thread. :func:`compile_beside` uses the second core: it compiles a
+kernel that a loop calls (the planar controller, about half of the planar loop's compile) in a second process
+while this one compiles the rest, and this process then loads it from the disk cache that process wrote.
 """
 
 from __future__ import annotations
