@@ -9,7 +9,7 @@ compiles only the kernels it calls: a planar run the closed loop of
 :mod:`coopmanip.kernels`, a spatial run the chain of
 :mod:`coopmanip.model.chain_kernels`, the rigid-body kernels and the compiled spatial loop of
 :mod:`coopmanip.controllers.spatial_loop` (their modules are imported only for spatial systems;
-a spatial run's first compile took 136 s of CPU, 227 s of wall time at a load average of 3).
+a spatial run's first compile takes about 110 s on a quiet 2-core machine).
 
 numba compiles one kernel at a time, in one thread. :func:`compile_beside` uses the second core: it compiles a
 kernel that a loop calls (the planar controller, about half of the planar loop's compile) in a second process
@@ -32,9 +32,9 @@ __all__ = ["COMPILE_SECONDS", "compile_seconds", "compile_notice", "compile_besi
 #: Seconds the first compilation of each kernel family takes on a 2-core machine (about twice that
 #: under load), by the module prefix of the first kernel compiled; measured with
 #: ``benchmarks/bench_startup.py --cold``.
-COMPILE_SECONDS = (("coopmanip.kernels", 60), ("coopmanip.model.chain_kernels", 150),
-                   ("coopmanip.model.rigid_body", 150), ("coopmanip.model.chain_step", 150),
-                   ("coopmanip.controllers.spatial_kernels", 150), ("coopmanip.controllers.spatial_loop", 150))
+COMPILE_SECONDS = (("coopmanip.kernels", 60), ("coopmanip.model.chain_kernels", 110),
+                   ("coopmanip.model.rigid_body", 110), ("coopmanip.model.chain_step", 110),
+                   ("coopmanip.controllers.spatial_kernels", 110), ("coopmanip.controllers.spatial_loop", 110))
 
 
 def compile_seconds(module: str) -> int | None:
@@ -117,8 +117,7 @@ def compile_beside(dispatcher, calls: Sequence[tuple]) -> None:
         func = dispatcher.py_func
         source = Path(sys.modules[func.__module__].__file__).resolve()
         root = source.parents[len(func.__module__.split(".")) - 1]
-        payload = pickle.dumps((func.__module__, func.__qualname__, str(source),
-                                [args for args in calls if signature(args) in sigs]))
+        payload = pickle.dumps((func.__module__, func.__qualname__, str(source), sigs))  # numba types pickle
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(root), os.environ.get("PYTHONPATH")]))}
         proc = subprocess.Popen([sys.executable, "-c", "from coopmanip.jit import _compile_child; _compile_child()"],
                                 stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
@@ -154,15 +153,16 @@ def _wait_on_miss(dispatcher) -> None:
 
 
 def _compile_child() -> None:
-    """The second process of :func:`compile_beside`: compile the kernel for each call's argument types."""
+    """The second process of :func:`compile_beside`: compile the kernel for each signature it is sent (as types:
+    values would lose what the type keeps, e.g. that an array is read-only)."""
     import importlib
 
-    module, qualname, source, calls = pickle.loads(sys.stdin.buffer.read())
+    module, qualname, source, sigs = pickle.loads(sys.stdin.buffer.read())
     mod = importlib.import_module(module)
     if str(Path(mod.__file__).resolve()) != source:  # another install of coopmanip: its cache is not ours
         raise SystemExit(1)
     dispatcher = mod
     for part in qualname.split("."):
         dispatcher = getattr(dispatcher, part)
-    for args in calls:
-        dispatcher.compile(signature(args))
+    for sig in sigs:
+        dispatcher.compile(sig)

@@ -359,7 +359,7 @@ def _simulate_spatial_compiled(plant, controller, steps, sensors, sensor_model, 
     """:func:`simulate` of a spatial system of URDF arms in one compiled call
     (:func:`coopmanip.controllers.spatial_loop.closed_loop`); a stop is worded by the reference engine's own
     step at the recorded state (the same equations), else by its status."""
-    from coopmanip.controllers.spatial_loop import STOP_OK, LoopRun, closed_loop, loop_law, loop_recording, loop_work
+    from coopmanip.controllers.spatial_loop import STOP_OK, LoopRun, loop_law, loop_recording, loop_work, run_closed_loop
     from coopmanip.model.chain_step import plant_model, plant_work
     from coopmanip.plant import NEVER, deadzones, effort_limits, first_control_step
 
@@ -399,8 +399,8 @@ def _simulate_spatial_compiled(plant, controller, steps, sensors, sensor_model, 
     rec = loop_recording(steps, m, lam_columns)
     w = loop_work(m, max(len(controller.controlled), len(switch.after.controlled) if switch else 0))
     stop, pw = np.zeros(3, np.int64), plant_work(m)
-    closed_loop(plant_model(system), pw, plant_model(controller.system), plant_work(m), first, second, w, run, rec,
-                stop)
+    run_closed_loop(plant_model(system), pw, plant_model(controller.system), plant_work(m), first, second, w, run, rec,
+                    stop)
     status, k = int(stop[0]), int(stop[1])
     if status != STOP_OK:
         _word_stop(plant, controller, switch, rec, w, pw, stop, (x_d[k], dx_d[k], ddx_d[k]))
