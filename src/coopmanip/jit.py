@@ -119,9 +119,9 @@ def compile_beside(dispatcher, calls: Sequence[tuple]) -> None:
         root = source.parents[len(func.__module__.split(".")) - 1]
         payload = pickle.dumps((func.__module__, func.__qualname__, str(source), sigs))  # numba types pickle
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(root), os.environ.get("PYTHONPATH")]))}
-        proc = subprocess.Popen([sys.executable, "-c", "from coopmanip.jit import _compile_child; _compile_child()"],
-                                stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
-        try:
+        try:  # an interpreter that cannot start a second one (embedded, sandboxed) compiles everything here
+            proc = subprocess.Popen([sys.executable, "-c", "from coopmanip.jit import _compile_child; _compile_child()"],
+                                    stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
             proc.stdin.write(payload)
             proc.stdin.close()
         except OSError:
