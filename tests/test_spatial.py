@@ -174,6 +174,77 @@ def test_constrained_dynamics_against_newton_euler_and_the_arm_equations(system)
                                    atol=hs)
 
 
+def _pinocchio_closed_chain(system):
+    """The whole closed chain as one Pinocchio model: the object a free-flyer body (COM frame, its inertia), each
+    arm's model appended at the root (names prefixed per arm), each grasp a 6-D rigid constraint between the arm's
+    tip frame and the object's grasp frame (Pinocchio's own constrained dynamics, an independent engine)."""
+    import pinocchio as pin
+
+    def prefixed(model, prefix):
+        m = pin.Model(model)
+        for j in range(1, m.njoints):
+            m.names[j] = prefix + m.names[j]
+        for k in range(len(m.frames)):
+            f = m.frames[k]
+            f.name = prefix + f.name
+            m.frames[k] = f
+        return m
+
+    obj = system.obj
+    model = pin.Model()
+    body = model.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "object")
+    model.appendBodyToJoint(body, pin.Inertia(obj.mass, np.zeros(3), np.asarray(obj.inertia, float)),
+                            pin.SE3.Identity())
+    tips = []
+    for i, arm in enumerate(system.arms):
+        am = prefixed(arm._ws.model, f"arm{i}_")
+        tips.append(am.frames[arm._ws.frame].name)
+        model = pin.appendModel(model, am, 0, pin.SE3.Identity())
+    model.gravity = pin.Motion(np.concatenate([np.asarray(system.gravity, float), np.zeros(3)]))
+    return model, body, [model.getFrameId(t) for t in tips]
+
+
+@pytest.mark.parametrize("which", ["two", "three"])
+def test_constrained_dynamics_against_pinocchios_constraint_dynamics(which, request):
+    """Pinocchio's ``constraintDynamics`` on the same closed chain (the object a free flyer, each grasp a 6-D
+    contact) gives our plant's ẍ_o and q̈ (1e-9 of the scale), with friction and a random torque: the object's
+    p̈ = R (a + ω_b × v_b) and ω̇ = R ω̇_b against ours, ω̇ = E φ̈ + Ė φ̇ (SPEC §5)."""
+    import pinocchio as pin
+
+    system = request.getfixturevalue(which)
+    arms = tuple(type(a)(a.urdf, a.tip_frame, a.joints, base=a.base, q_home=a.q_home, **FRICTION)
+                 for a in system.arms)
+    sys_f = type(system)(arms=arms, obj=system.obj, gravity=system.gravity)
+    model, body, tips = _pinocchio_closed_chain(sys_f)
+    data = model.createData()
+    rng = np.random.default_rng(11)
+    for seed in range(3):
+        x, dx, q, dq = random_state(sys_f, seed)
+        tau = rng.normal(size=sys_f.n_q) * 5.0
+        acc = constrained_dynamics(sys_f, x, dx, q, dq, tau)
+        tau_f = np.concatenate([a.friction(dq[sl]) for a, sl in zip(arms, sys_f.slices)])
+        R, E = rotation_rpy(x[3:]), euler_rate_matrix(x[3:])
+        w_b, v_b = R.T @ (E @ dx[3:]), R.T @ dx[:3]
+        T_o = pin.SE3(R, x[:3])
+        contacts, datas = pin.StdVec_RigidConstraintModel(), pin.StdVec_RigidConstraintData()
+        for fid, target in zip(tips, sys_f.obj.grasp_targets(x)):
+            frame = model.frames[fid]
+            grasp = T_o.inverse() * pin.SE3(target[:3, :3], target[:3, 3])
+            contacts.append(pin.RigidConstraintModel(pin.ContactType.CONTACT_6D, model, frame.parentJoint,
+                                                     frame.placement, body, grasp, pin.ReferenceFrame.LOCAL))
+            datas.append(contacts[-1].createData())
+        pin.initConstraintDynamics(model, data, contacts, datas)
+        q_full = np.concatenate([x[:3], pin.Quaternion(R).coeffs(), q])
+        v_full = np.concatenate([v_b, w_b, dq])
+        ddq = pin.constraintDynamics(model, data, q_full, v_full, np.concatenate([np.zeros(6), tau + tau_f]),
+                                     contacts, datas, pin.ProximalSettings(1e-14, 1e-12, 50))
+        scale = 1e-9 * (1 + np.abs(ddq).max())
+        np.testing.assert_allclose(R @ (ddq[:3] + np.cross(w_b, v_b)), acc.ddx_o[:3], atol=scale)
+        np.testing.assert_allclose(R @ ddq[3:6], E @ acc.ddx_o[3:] + euler_rate_matrix_dot(x[3:], dx[3:]) @ dx[3:],
+                                   atol=scale)
+        np.testing.assert_allclose(ddq[6:], acc.ddq, atol=scale)
+
+
 def energy(system, state):
     return kinetic_energy(chain_terms(system, state.x_o, state.dx_o, state.q, state.dq)), \
         potential_energy(system, state.x_o, state.q)
