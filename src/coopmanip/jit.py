@@ -120,8 +120,9 @@ def compile_beside(dispatcher, calls: Sequence[tuple]) -> None:
         payload = pickle.dumps((func.__module__, func.__qualname__, str(source), sigs))  # numba types pickle
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(root), os.environ.get("PYTHONPATH")]))}
         try:  # an interpreter that cannot start a second one (embedded, sandboxed) compiles everything here
-            proc = subprocess.Popen([sys.executable, "-c", "from coopmanip.jit import _compile_child; _compile_child()"],
-                                    stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+            child = "from coopmanip.jit import _compile_child; _compile_child()"
+            proc = subprocess.Popen([sys.executable, "-c", child], stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                                    stderr=subprocess.DEVNULL, env=env)
             proc.stdin.write(payload)
             proc.stdin.close()
         except OSError:

@@ -359,7 +359,14 @@ def _simulate_spatial_compiled(plant, controller, steps, sensors, sensor_model, 
     """:func:`simulate` of a spatial system of URDF arms in one compiled call
     (:func:`coopmanip.controllers.spatial_loop.closed_loop`); a stop is worded by the reference engine's own
     step at the recorded state (the same equations), else by its status."""
-    from coopmanip.controllers.spatial_loop import STOP_OK, LoopRun, loop_law, loop_recording, loop_work, run_closed_loop
+    from coopmanip.controllers.spatial_loop import (
+        STOP_OK,
+        LoopRun,
+        loop_law,
+        loop_recording,
+        loop_work,
+        run_closed_loop,
+    )
     from coopmanip.model.chain_step import plant_model, plant_work
     from coopmanip.plant import NEVER, deadzones, effort_limits, first_control_step
 

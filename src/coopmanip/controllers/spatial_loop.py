@@ -52,8 +52,8 @@ from coopmanip.model.chain_kernels import (
 from coopmanip.model.chain_step import PERIOD_OK, arm_evaluation, plant_period, solve_tips
 from coopmanip.model.rigid_body import controller_terms, tip_jacobian
 
-__all__ = ["LoopLaw", "LoopRun", "LoopWork", "loop_law", "loop_law_refusal", "loop_work", "closed_loop", "run_closed_loop",
-           "STOP_OK", "STOP_PLANT", "STOP_SPEED", "STOP_CONTROLLER", "STOP_PARTITION"]
+__all__ = ["LoopLaw", "LoopRun", "LoopWork", "loop_law", "loop_law_refusal", "loop_work", "closed_loop",
+           "run_closed_loop", "STOP_OK", "STOP_PLANT", "STOP_SPEED", "STOP_CONTROLLER", "STOP_PARTITION"]
 
 #: :func:`closed_loop`'s status: the run done; the plant's period stopped (its ``PERIOD_*`` status in the
 #: detail); a joint or object speed past ``max_speed``; the controller's model failed (inverse kinematics,
@@ -567,8 +567,9 @@ def closed_loop(pm, pw, cm, cw, first, second, w, run, rec, stop) -> None:
 
 def run_closed_loop(pm, pw, cm, cw, first, second, w, run, rec, stop) -> None:
     """:func:`closed_loop`; on its first compile (a numba disk-cache miss) the controller, :func:`control_step`
-    (about 40 % of the loop's compile), compiles in a second process meanwhile (:func:`coopmanip.jit.compile_beside`,
-    with the argument types of its call in the loop; another list would only cost time)."""
+    (about 40 % of the loop's compile), compiles in a second process meanwhile
+    (:func:`coopmanip.jit.compile_beside`, with the argument types of its call in the loop; another list would
+    only cost time)."""
     args = (pm, pw, cm, cw, first, second, w, run, rec, stop)
     if not closed_loop.overloads and not is_cached(closed_loop, signature(args)):
         compile_beside(control_step, [(cm, cw, first, w, run.x_d[0], run.dx_d[0], run.ddx_d[0], np.zeros(1))])

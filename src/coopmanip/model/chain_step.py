@@ -258,26 +258,29 @@ def plant_period(model, work, x_o, dx_o, tau, h, known_jacobians) -> int:
             work.x_b[a] = rk[0, a]
         # stage 2 from the substep's start, 3 from 2, 4 from 3, the end from 4 (Plant._step_spatial_reference);
         # the stage as np.int64, not a literal: one compiled _stage_joints for the four, not one each (≈ 18 s)
-        status = _stage_joints(model, work, np.int64(2), h, work.x_b, work.q, work.B1, work.c1, hh, work.q_s, work.dq_s,
-                               work.J)
+        status = _stage_joints(model, work, np.int64(2), h, work.x_b, work.q, work.B1, work.c1, hh, work.q_s,
+                               work.dq_s, work.J)
         if status != PERIOD_OK:
             return status
         if not _stage_rate(model, work, rk[6], rk[7], work.q_s, work.dq_s, work.J, tau[2 * k + 1], rk[3], work.B,
                            work.c):
             return PERIOD_SINGULAR
-        status = _stage_joints(model, work, np.int64(3), h, rk[8], work.q_s, work.B, work.c1, 0.0, work.q_s, work.dq_s, work.J)
+        status = _stage_joints(model, work, np.int64(3), h, rk[8], work.q_s, work.B,
+                               work.c1, 0.0, work.q_s, work.dq_s, work.J)
         if status != PERIOD_OK:
             return status
         if not _stage_rate(model, work, rk[6], rk[7], work.q_s, work.dq_s, work.J, tau[2 * k + 1], rk[4], work.B,
                            work.c):
             return PERIOD_SINGULAR
-        status = _stage_joints(model, work, np.int64(4), h, rk[9], work.q_s, work.B, work.c, hh, work.q_s, work.dq_s, work.J)
+        status = _stage_joints(model, work, np.int64(4), h, rk[9], work.q_s, work.B,
+                               work.c, hh, work.q_s, work.dq_s, work.J)
         if status != PERIOD_OK:
             return status
         if not _stage_rate(model, work, rk[6], rk[7], work.q_s, work.dq_s, work.J, tau[2 * k + 2], rk[5], work.B,
                            work.c):
             return PERIOD_SINGULAR
-        status = _stage_joints(model, work, np.int64(5), h, rk[10], work.q_s, work.B, work.c1, 0.0, work.q, work.dq, work.J)
+        status = _stage_joints(model, work, np.int64(5), h, rk[10], work.q_s, work.B,
+                               work.c1, 0.0, work.q, work.dq, work.J)
         if status != PERIOD_OK:
             return status
         for a in range(6):
