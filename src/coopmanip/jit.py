@@ -27,7 +27,8 @@ import threading
 from pathlib import Path
 from typing import Callable, Iterator, Sequence
 
-__all__ = ["COMPILE_SECONDS", "compile_seconds", "compile_notice", "compile_beside", "is_cached", "signature"]
+__all__ = ["COMPILE_SECONDS", "compile_seconds", "compile_notice", "compile_beside", "is_cached", "signature",
+           "first_compile"]
 
 #: Seconds the first compilation of each kernel family takes on a 2-core machine (about twice that
 #: under load), by the module prefix of the first kernel compiled; measured with
@@ -95,6 +96,12 @@ def is_cached(dispatcher, sig: tuple) -> bool:
         return key in cache._cache_file._load_index()
     except Exception:  # noqa: BLE001  (another numba's internals: no parallel compile, no harm)
         return True
+
+
+def first_compile(dispatcher, args) -> bool:
+    """Whether calling ``dispatcher`` with ``args`` compiles it: nothing compiled for it in this process yet (a
+    later call is taken to be warm without typing its arguments again) and the signature not in the disk cache."""
+    return not dispatcher.overloads and not is_cached(dispatcher, signature(args))
 
 
 def compile_beside(dispatcher, calls: Sequence[tuple]) -> None:

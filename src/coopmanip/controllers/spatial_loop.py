@@ -34,7 +34,7 @@ from numba import njit
 
 from coopmanip.controllers.spatial_kernels import position_torques, squeeze
 from coopmanip.forces import MAX_PARTITION_CONDITION
-from coopmanip.jit import compile_beside, is_cached, signature
+from coopmanip.jit import compile_beside, first_compile
 # the laws and X(ρ)'s bases as the planar kernels name them: [1, ρ_i or cos ρ_i] (paper; ``angular[i]`` picks the
 # cosine), [1] (constant), [1, ρ_1 … ρ_k] (affine)
 from coopmanip.kernels.layout import BASIS_AFFINE, BASIS_CONSTANT, BASIS_PAPER, LAW_COMPUTED_TORQUE, LAW_GAME, LAW_LPV
@@ -571,6 +571,6 @@ def run_closed_loop(pm, pw, cm, cw, first, second, w, run, rec, stop) -> None:
     (:func:`coopmanip.jit.compile_beside`, with the argument types of its call in the loop; another list would
     only cost time)."""
     args = (pm, pw, cm, cw, first, second, w, run, rec, stop)
-    if not closed_loop.overloads and not is_cached(closed_loop, signature(args)):
+    if first_compile(closed_loop, args):
         compile_beside(control_step, [(cm, cw, first, w, run.x_d[0], run.dx_d[0], run.ddx_d[0], np.zeros(1))])
     closed_loop(*args)

@@ -34,7 +34,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from coopmanip.jit import compile_beside, is_cached, signature
+from coopmanip.jit import compile_beside, first_compile
 from coopmanip.kernels.control import ControlWork, control, control_work, reference
 from coopmanip.kernels.lanes import lane_kernel, normal_pair
 from coopmanip.kernels.layout import (
@@ -273,7 +273,7 @@ def run_lanes(St, Sn, ctrl, D, shared, sensors, hz, nv, out, rec, faults, recove
     work = Work(chain=chain_work(m, L), control=control_work(m, L, ctrl),
                 control_after=control_work(m, L, recovery.after), loop=T, sensors=Sw)
     args = (St, Sn, ctrl, D, shared, sensors, hz, nv, out, rec, faults, recovery, work)
-    if not _closed_loop.overloads and not is_cached(_closed_loop, signature(args)):
+    if first_compile(_closed_loop, args):
         # the controller is half the loop's compile: compile it on the second core meanwhile (the
         # argument lists of the two calls in _digital_controller; another list only costs time)
         compile_beside(control, [
