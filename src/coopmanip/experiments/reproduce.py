@@ -245,10 +245,7 @@ def reproduce(
     designs.prepare(sorted(scenarios.values(), key=lambda s: isinstance(s.controller, LpvSpec)))
     remaining = list(scenarios)
     while remaining:
-        if not any(designs.ready(scenarios[n]) for n in remaining):
-            designs.wait_any([scenarios[n] for n in remaining])
-        name = next((n for n in remaining if designs.ready(scenarios[n])), remaining[0])
-        remaining.remove(name)
+        name = remaining.pop(designs.first_ready([scenarios[n] for n in remaining]))
         start = time.perf_counter()
         try:
             if on_case:
@@ -316,18 +313,15 @@ class _Designs:
 
         threading.Thread(target=build_all, name="coopmanip-designs", daemon=True).start()
 
-    def ready(self, scenario) -> bool:
-        """Whether the design of ``scenario`` is built (or failed)."""
+    def first_ready(self, scenarios: Sequence) -> int:
+        """The index of the first of ``scenarios`` whose design is built (or failed), after waiting for one if
+        none is yet; 0 when none of them is being built (the caller then builds it)."""
         with self._lock:
-            future = self._made.get(design_inputs(scenario))
-        return future is not None and future.done()
-
-    def wait_any(self, scenarios: Sequence) -> None:
-        """Wait until one of the designs of ``scenarios`` is built or has failed."""
-        with self._lock:
-            futures = [f for f in (self._made.get(design_inputs(s)) for s in scenarios) if f is not None]
-        if futures:
-            wait(futures, return_when=FIRST_COMPLETED)
+            futures = [self._made.get(design_inputs(s)) for s in scenarios]
+        pending = [f for f in futures if f is not None]
+        if pending and not any(f.done() for f in pending):
+            wait(pending, return_when=FIRST_COMPLETED)
+        return next((i for i, f in enumerate(futures) if f is not None and f.done()), 0)
 
     def _build(self, scenario, future: Future) -> None:
         try:
