@@ -133,8 +133,13 @@ def squeeze_matrix(terms: ChainTerms) -> np.ndarray:
         m = J_oq.shape[0] // n
         arms = np.arange(m)
         D = np.zeros(J.shape)
-        D.reshape(m, n, m, n)[arms, :, arms, :] = np.linalg.solve(J_oq.reshape(m, n, m, n)[arms, :, arms, :],
-                                                                 -J.reshape(m, n, m, n)[arms, :, arms, :])
+        if J.shape[1] == n * m:
+            D.reshape(m, n, m, n)[arms, :, arms, :] = np.linalg.solve(J_oq.reshape(m, n, m, n)[arms, :, arms, :],
+                                                                     -J.reshape(m, n, m, n)[arms, :, arms, :])
+        else:  # redundant arms: J's blocks are n × n_i; each arm's rows are nonzero in its own columns only
+            for i in arms:
+                rows = slice(n * i, n * (i + 1))
+                D[rows] = np.linalg.solve(J_oq[rows, rows], -J[rows])
         D.setflags(write=False)
         object.__setattr__(terms, "_squeeze_matrix", D)
     return D
@@ -203,11 +208,13 @@ def squeeze_partition(system: CooperativeSystem, uncontrolled=None, terms: Chain
     return SqueezePartition(controlled, uncontrolled)
 
 
-def position_torques(system: CooperativeSystem, terms: ChainTerms, ddx_c) -> np.ndarray:
+def position_torques(system: CooperativeSystem, terms: ChainTerms, ddx_c, posture=None) -> np.ndarray:
     """Joint torques that give the object acceleration ``ẍ_c`` with zero passive torque.
 
     ``τ_v = M θ̈_c + C θ̇ + g`` with ``θ̈_c = B ẍ_c + Ḃ ẋ_o`` (full inverse dynamics,
-    SPEC §2). Fully actuated, eq. (6): ``h_oM = (Aᵀ)⁺ W⁻ᵀ τ_v1`` and
+    SPEC §2); with redundant arms ``θ̈_c = B ẍ_c + θ̈_bias + [0; N ζ]``, ``ζ`` the ``posture`` law's
+    self-motion acceleration (:mod:`coopmanip.model.redundancy`: ``M N ζ`` moves no tip, so it changes
+    neither ``ẍ_o`` nor the wrenches). Fully actuated, eq. (6): ``h_oM = (Aᵀ)⁺ W⁻ᵀ τ_v1`` and
     ``τ = τ_v2 − Jᵀ J_oq⁻ᵀ h_oM``. Underactuated, eq. (11):
     ``h_oM = [Aᵀ; J_pᵀ J_oq⁻ᵀ]⁺ [W⁻ᵀ τ_v1; τ_v3]`` and ``τ_P = P_APᵀ [τ_a; 0]``.
     ``W⁻ᵀ τ_v1`` (:func:`resultant_wrench`) is the resultant wrench at the COM: the
@@ -218,7 +225,10 @@ def position_torques(system: CooperativeSystem, terms: ChainTerms, ddx_c) -> np.
     """
     n = system.n
     theta_dot = np.concatenate([terms.dx_o, terms.dq])
-    theta_ddot = terms.B @ ddx_c + terms.Bdot @ terms.dx_o
+    bias = terms.Bdot @ terms.dx_o if terms.theta_ddot_bias is None else terms.theta_ddot_bias
+    theta_ddot = terms.B @ ddx_c + bias
+    if posture is not None and terms.N is not None:
+        theta_ddot[n:] += terms.N @ posture
     tau_v = terms.M @ theta_ddot + terms.C @ theta_dot + terms.g
     tau_v1, tau_q = tau_v[:n], tau_v[n:]
     resultant = resultant_wrench(terms, tau_v1)

@@ -320,10 +320,32 @@ def friction_stiffness(system: CooperativeSystem, x_o, q=None) -> tuple[float, n
     B_q = terms.B[n:]
     d = np.concatenate([np.asarray(a.viscous, float) + np.asarray(a.coulomb, float) / a.coulomb_velocity
                         for a in system.arms])
-    M_bar = terms.B.T @ terms.M @ terms.B
+    if system.redundant:  # the admissible velocities include the self-motion: T = [B, [0; null(J_tip,i)]]
+        Z = _self_motion_basis(system, terms)
+        T = np.zeros((n + system.n_q, n + Z.shape[1]))
+        T[:, :n], T[n:, n:] = terms.B, Z
+        B_q = T[n:]
+        M_bar = T.T @ terms.M @ T
+        M_bar = 0.5 * (M_bar + M_bar.T)
+    else:
+        M_bar = terms.B.T @ terms.M @ terms.B
     L = np.linalg.cholesky(M_bar)
     S = np.linalg.solve(L, np.linalg.solve(L, (B_q.T * d) @ B_q).T)  # L⁻¹ K L⁻ᵀ (K symmetric)
     return float(np.linalg.eigvalsh(0.5 * (S + S.T))[-1]), q
+
+
+def _self_motion_basis(system: CooperativeSystem, terms) -> np.ndarray:
+    """``(n_q, Σ(n_i − n))``: an orthonormal basis of each redundant arm's null space of ``J_tip,i``, block-diagonal."""
+    n, blocks = system.n, []
+    for i, sl in enumerate(system.slices):
+        _, sv, Vt = np.linalg.svd(terms.J[n * i: n * (i + 1), sl])
+        blocks.append((sl, Vt[len(sv):].T))
+    Z = np.zeros((system.n_q, sum(b.shape[1] for _, b in blocks)))
+    c = 0
+    for sl, b in blocks:
+        Z[sl, c: c + b.shape[1]] = b
+        c += b.shape[1]
+    return Z
 
 
 def substeps_for(stiffness: float, dt: float) -> int:
@@ -475,9 +497,9 @@ class Plant:
     def tau_d(self, t: float) -> np.ndarray:
         return np.zeros(self.system.n_q) if self.disturbance is None else np.asarray(self.disturbance(t), float)
 
-    def _joints(self, t, x_o, dx_o, q_near):
+    def _joints(self, t, x_o, dx_o, q_near, dq_near=None):
         try:
-            return joint_state(self.system, x_o, dx_o, q_near=q_near)
+            return joint_state(self.system, x_o, dx_o, q_near=q_near, dq_near=dq_near)
         except KinematicsError as err:
             raise SimulationError(f"t = {t:.4f} s: {err}", status=STATUS_UNREACHABLE, time=t) from None
 
@@ -616,11 +638,48 @@ class Plant:
         check_speed(t, dq, v, self.max_speed)
         return PlantState(t, x, v, q, dq, _Held(chain, J))
 
+    def _step_redundant(self, state: PlantState, tau, dt: float) -> PlantState:
+        """:meth:`step` for a system with redundant arms: RK4 on the full state ``(x_o, q, ẋ_o, q̇)`` with the
+        accelerations of :func:`constrained_dynamics` (eq. 4 with ``Φ θ̈ + Φ̇ θ̇ = 0``), the self-motion being
+        part of the state; after each substep the joints are put back on the loop closure at the integrated
+        object pose (Newton's least-norm steps from the integrated ``q``, to 1e-12) and ``q̇`` onto the
+        velocity constraint, its self-motion kept (:func:`~coopmanip.model.system.joint_state`): the
+        corrections are of the integrator's local error, O(h⁵)."""
+        system = self.system
+        n = system.n
+        t, x, v, q, dq = state.t, state.x_o, state.dx_o, state.q, state.dq
+        substeps = self._substeps(state, dt)
+        h = dt / substeps
+
+        def rate(s, x, q, v, dq):
+            acc = constrained_dynamics(system, x, v, q, dq, self._delivered(tau) + self.tau_d(s))
+            return np.concatenate([v, dq, acc.ddx_o, acc.ddq])
+
+        y = np.concatenate([x, q, v, dq])
+        parts = np.cumsum([n, system.n_q, n])
+        for _ in range(substeps):
+            k1 = rate(t, *np.split(y, parts))
+            k2 = rate(t + h / 2, *np.split(y + h / 2 * k1, parts))
+            k3 = rate(t + h / 2, *np.split(y + h / 2 * k2, parts))
+            k4 = rate(t + h, *np.split(y + h * k3, parts))
+            y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            t = t + h
+            if not np.all(np.isfinite(y)):
+                raise SimulationError(f"t = {t:.4f} s: the state is not finite; the run diverged",
+                                      status=STATUS_NONFINITE, time=t)
+            x, q, v, dq = np.split(y, parts)
+            q, dq = self._joints(t, x, v, q, dq)
+            y = np.concatenate([x, q, v, dq])
+        check_speed(t, dq, v, self.max_speed)
+        return PlantState(t, x, v, q, dq)
+
     def step(self, state: PlantState, tau, dt: float) -> PlantState:
         """Advance by ``dt`` with the torque ``tau`` held (zero-order hold), RK4 in :attr:`substeps` substeps."""
         tau = np.asarray(tau, dtype=float)
         if self._chain is not None:
             return self._step_spatial(state, self._delivered(tau), dt)
+        if self.system.redundant:
+            return self._step_redundant(state, tau, dt)
         t, x, v, q = state.t, state.x_o, state.dx_o, state.q
         substeps = self._substeps(state, dt)
         h = dt / substeps

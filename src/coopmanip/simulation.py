@@ -301,19 +301,22 @@ def control_steps(duration: float, dt: float, *, n: int, n_q: int, m: int) -> in
     return int(round(steps))
 
 
-def sensor_noise_arrays(sensors: SensorNoise, seed: int, steps: int, n_q: int):
-    """The seeded noise both engines add to the sensors (q, dq, h), each (steps+1, n_q).
+def sensor_noise_arrays(sensors: SensorNoise, seed: int, steps: int, n_q: int, n_h: int | None = None):
+    """The seeded noise both engines add to the sensors (q, dq, h): (steps+1, n_q) each for q and q̇,
+    (steps+1, n_h) for the wrenches (``n_h = n m ≤ n_q``, default ``n_q``: non-redundant arms).
 
     Counter-based (Philox4x32-10, :func:`coopmanip.kernels.lanes.normal_pair`): the value at
-    a control step depends only on the seed, the step and the channel.
+    a control step depends only on the seed, the step and the channel (the wrenches' channels are the
+    first ``n_h`` of their block of ``n_q``).
     """
+    n_h = int(n_q if n_h is None else n_h)
     if not (sensors.q or sensors.dq or sensors.h):  # ideal sensors: no kernel to load (or compile)
         zero = np.zeros((int(steps) + 1, int(n_q)))
-        return zero, zero, zero
+        return zero, zero, zero[:, :n_h]
     from coopmanip.kernels.loop import noise_table
 
     Z = noise_table(int(seed), int(steps), int(n_q))
-    return sensors.q * Z[:, :n_q], sensors.dq * Z[:, n_q: 2 * n_q], sensors.h * Z[:, 2 * n_q:]
+    return sensors.q * Z[:, :n_q], sensors.dq * Z[:, n_q: 2 * n_q], sensors.h * Z[:, 2 * n_q: 2 * n_q + n_h]
 
 
 def _simulate_compiled(plant, controller, steps, sensors, sensor_model, seed, progress, switch) -> Trajectory:
@@ -467,7 +470,7 @@ def _simulate_reference(plant, controller, steps, sensors, sensor_model, seed, p
     rec.update(x_o_meas=np.zeros((N, n)), dx_o_meas=np.zeros((N, n)), h_oS_meas=np.zeros((N, n * m)))
     tau_held = np.zeros(n_q)  # what the actuators deliver over [t_k, t_k+1)
     law, k_switch = controller, (switch.step(dt) if switch is not None else -1)
-    nz_q, nz_dq, nz_h = sensor_noise_arrays(sensors, seed, steps, n_q)
+    nz_q, nz_dq, nz_h = sensor_noise_arrays(sensors, seed, steps, n_q, m * n)
     coefficients, sensor_state = sensor_model.coefficients(dt), None
     t_grid = np.arange(N) * dt
     x_d, dx_d, ddx_d = controller.task.reference(t_grid)  # the task at every control instant, at once

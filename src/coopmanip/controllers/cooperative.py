@@ -27,6 +27,7 @@ from coopmanip.forces import (
     squeeze_torques,
 )
 from coopmanip.kernels.layout import ControllerArrays
+from coopmanip.model.redundancy import PostureLaw, posture_acceleration
 from coopmanip.model.system import (
     CooperativeSystem,
     SystemError_,
@@ -92,6 +93,7 @@ class CooperativeController:
     dt: float
     name: str = "controller"
     compensation: FrictionCompensation | None = None  # friction feedforward (SPEC §6); None: none
+    posture: PostureLaw | None = None  # redundant arms' null-space posture law; None: the self-motion is free
     _controlled: tuple[int, ...] = field(init=False, repr=False, compare=False)
     _chain: SpatialChain | None = field(init=False, repr=False, compare=False)
     _arrays: tuple = field(init=False, repr=False, compare=False, default=())
@@ -201,12 +203,13 @@ class CooperativeController:
             return self._step_spatial(meas, integral, self.task.reference(meas.t) if reference is None else reference)
         sys_ = self.system
         x_o, dx_o = object_state(sys_, meas.q, meas.dq)
-        terms = chain_terms(sys_, x_o, dx_o, q=meas.q)  # joints by IK, on the branch nearest the encoders
+        # joints by IK, on the branch nearest the encoders (a redundant arm's self-motion: the encoders')
+        terms = chain_terms(sys_, x_o, dx_o, q=meas.q, dq_near=meas.dq)
         x_d, dx_d, ddx_d = self.task.reference(meas.t) if reference is None else reference
         e, de = x_o - x_d, dx_o - dx_d
         dyn = reduced_dynamics(terms)
         ddx_c = self.law.acceleration(e, de, ddx_d, dyn, dx_o)
-        tau = position_torques(sys_, terms, ddx_c)
+        tau = position_torques(sys_, terms, ddx_c, posture_acceleration(self.posture, terms.q, terms.dq))
         lam = np.zeros(0)
         if self.squeeze is not None:
             h_oS, _ = split_wrench(sys_, object_wrenches(terms, meas.h))

@@ -41,6 +41,7 @@ from coopmanip.experiments.scenario import BUNDLED_ARMS, Scenario, ScenarioError
 from coopmanip.experiments.synthesis import SynthesisRecord, synthesize
 from coopmanip.model.arm import Arm, KinematicsError
 from coopmanip.model.objects import PITCH_MARGIN, SpatialObject, pitch_limit
+from coopmanip.model.redundancy import PostureLaw
 from coopmanip.model.system import CooperativeSystem, RigidObject, SystemError_, joint_state
 from coopmanip.model.uarm2 import uarm2_system
 from coopmanip.plant import ActuatorFault, Plant, PlantStep, WindowedSineDisturbance, task_poses
@@ -317,7 +318,7 @@ def _spatial_system(scenario: Scenario) -> CooperativeSystem:
                           q_home=tuple(np.radians(a.q_home)) if a.q_home is not None else (), locked=a.locked)
         except UrdfError as err:
             raise ScenarioError(f"{field}.{str(err).splitlines()[0]}") from None
-        if a.q_home is None and arm.n == 6 and len(o.grasps) == len(spec.arms):
+        if a.q_home is None and arm.n >= 6 and len(o.grasps) == len(spec.arms):
             key = _start_key(scenario, i, text)
             if key not in _start_memo:
                 _start_memo[key] = tuple(choose_q_home(arm, _start_targets(scenario, obj, i), field=field))
@@ -325,11 +326,11 @@ def _spatial_system(scenario: Scenario) -> CooperativeSystem:
         if not np.linalg.eigvalsh(arm.terms(arm.q_home, np.zeros(arm.n), spec.gravity).M)[0] > 0:
             raise ScenarioError(f"{field}.urdf: the joint-space inertia M(q) is singular at q_home: a joint moves "
                                 "no mass (give the links moved by each joint an <inertial>)")
-        if arm.n != 6:
+        if arm.n < 6:
             raise ScenarioError(
                 f"{field}.joints: {arm.n} joints ({', '.join(arm.joints)}); a spatial cooperative system needs arms "
-                "of exactly six joints (paper eq. 1: each arm Jacobian square with the object's 6 DOF); name six "
-                "revolute joints from the URDF root to tip_frame, or hold the extra ones with locked = { joint = deg }"
+                "of at least six joints (paper eq. 1: each arm Jacobian of full rank 6, the object's DOF); name six "
+                "or more joints from the URDF root to tip_frame"
             )
         arms.append(arm)
         start += n
@@ -548,6 +549,26 @@ def build_compensation(scenario: Scenario, nominal: CooperativeSystem) -> Fricti
                                            coulomb_velocity=c.coulomb_velocity, velocity=c.velocity)
 
 
+def build_posture(scenario: Scenario, nominal: CooperativeSystem) -> PostureLaw | None:
+    """The redundant arms' null-space posture law of ``[posture]`` (``None`` when disabled or no arm is
+    redundant); ``reference`` in degrees, default every arm's ``q_home``."""
+    p = scenario.posture
+    if not (p.enabled and nominal.redundant):
+        return None
+    n_q = nominal.n_q
+    values = {}
+    for name in ("stiffness", "damping", "reference"):
+        v = getattr(p, name)
+        if name == "reference":
+            v = np.concatenate([np.asarray(a.q_home, float) for a in nominal.arms]) if v is None else np.radians(v)
+        v = np.broadcast_to(np.asarray(v, float), (n_q,)) if np.size(v) == 1 else np.asarray(v, float)
+        if v.shape != (n_q,):
+            raise ScenarioError(f"posture.{name}: {v.size} values for {n_q} joints; give one, or one per joint "
+                                "(stacked, arm 1's first)")
+        values[name] = v
+    return PostureLaw(**values)
+
+
 def build_controller(
     scenario: Scenario, nominal: CooperativeSystem, task: Task, synthesis: SynthesisRecord
 ) -> CooperativeController:
@@ -558,7 +579,7 @@ def build_controller(
     squeeze = SqueezeLaw(np.asarray(sq.gain, float), np.asarray(sq.desired, float)) if sq.enabled else None
     return CooperativeController(
         system=nominal, task=task, law=law, squeeze=squeeze, dt=scenario.simulation.dt, name=scenario.name or "run",
-        compensation=build_compensation(scenario, nominal),
+        compensation=build_compensation(scenario, nominal), posture=build_posture(scenario, nominal),
     )
 
 

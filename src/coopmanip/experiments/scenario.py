@@ -109,6 +109,7 @@ from coopmanip.experiments.scenario_controller import (
     GameSpec,
     HybridSpec,
     LpvSpec,
+    PostureSpec,
     SqueezeSpec,
 )
 from coopmanip.experiments.scenario_errors import ScenarioError, format_validation_error
@@ -153,6 +154,7 @@ __all__ = [
     "ComputedTorqueSpec",
     "HybridSpec",
     "SqueezeSpec",
+    "PostureSpec",
     "SimulationSpec",
     "FaultSpec",
     "DEFAULT_COULOMB",

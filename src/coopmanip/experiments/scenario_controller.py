@@ -11,6 +11,7 @@ from coopmanip.experiments.scenario_values import (
     NonNegGains,
     NonNegPerComponent,
     PerComponent,
+    PerJoint,
     PositiveGains,
     VecN,
     Weight,
@@ -183,6 +184,19 @@ class HybridSpec(_PoleSized):
 
 ControllerSpec = Annotated[Union[GameSpec, LpvSpec, ComputedTorqueSpec, HybridSpec], Field(discriminator="kind")]
 CONTROLLER_KINDS = {"game": GameSpec, "lpv": LpvSpec, "computed-torque": ComputedTorqueSpec, "hybrid": HybridSpec}
+
+
+class PostureSpec(_Spec):
+    """The null-space posture law of redundant arms (:mod:`coopmanip.model.redundancy`): the self-motion
+    acceleration ``ζ = K_p (q_ref − q) − K_d q̇``, applied through each arm's null-space projector so that it
+    moves neither the object nor the squeeze. ``stiffness`` (K_p, s⁻²) and ``damping`` (K_d, s⁻¹): one value
+    or one per joint (stacked, arm 1's first); ``reference``: the posture q_ref (deg, one per joint;
+    default each arm's q_home). No effect on non-redundant arms (their self-motion is empty)."""
+
+    enabled: bool = True
+    stiffness: PerJoint = 25.0
+    damping: PerJoint = 10.0
+    reference: list[float] | None = None
 
 
 class SqueezeSpec(_Spec):

@@ -9,7 +9,7 @@ from typing import Any
 
 from pydantic import Field, field_validator, model_validator
 
-from coopmanip.experiments.scenario_controller import ControllerSpec, SqueezeSpec
+from coopmanip.experiments.scenario_controller import ControllerSpec, PostureSpec, SqueezeSpec
 from coopmanip.experiments.scenario_friction import SPATIAL_COULOMB, SPATIAL_VISCOUS
 from coopmanip.experiments.scenario_plant import CompensationSpec, DisturbanceSpec, PlantSpec, SensorSpec
 from coopmanip.experiments.scenario_system import SystemSpec
@@ -48,6 +48,7 @@ class Scenario(_Spec):
     compensation: CompensationSpec = CompensationSpec()
     controller: ControllerSpec
     squeeze: SqueezeSpec = SqueezeSpec()
+    posture: PostureSpec = PostureSpec()
     simulation: SimulationSpec = SimulationSpec()
     #: ``[[faults]]``: actuator failures during the run (:class:`FaultSpec`; one per run).
     faults: list[FaultSpec] = Field(default_factory=list)

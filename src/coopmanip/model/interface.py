@@ -162,7 +162,8 @@ def describe_pose(pose) -> str:
 def newton_inverse_kinematics(error, jacobian, q0, pose, *, min_sigma: float = IK_MIN_SIGMA,
                               tolerance: float = IK_TOLERANCE, max_iterations: int = IK_MAX_ITERATIONS,
                               max_step: float = IK_MAX_STEP) -> np.ndarray:
-    """Newton's method on the pose error: ``q ← q + J(q)⁻¹ e(q)`` from the seed ``q0``.
+    """Newton's method on the pose error: ``q ← q + J(q)⁻¹ e(q)`` from the seed ``q0`` (``J⁺ e``, the
+    least-norm step, for a redundant arm's wide ``J``: the self-motion of the seed is kept to first order).
 
     ``error(q)`` is the tip pose error (target minus actual, in the twist's
     coordinates, so ``J q̇`` is its rate), ``jacobian(q)`` the tip Jacobian. Steps are
@@ -177,7 +178,8 @@ def newton_inverse_kinematics(error, jacobian, q0, pose, *, min_sigma: float = I
         if err <= IK_ROUND_OFF:
             break
         try:
-            step = np.linalg.solve(jacobian(q), e)
+            Jq = jacobian(q)
+            step = np.linalg.solve(Jq, e) if Jq.shape[0] == Jq.shape[1] else _least_norm_step(Jq, e)
         except np.linalg.LinAlgError:
             raise KinematicsError(
                 f"tip pose {describe_pose(pose)} not reached: the tip Jacobian is singular at a Newton iterate "
@@ -199,6 +201,11 @@ def newton_inverse_kinematics(error, jacobian, q0, pose, *, min_sigma: float = I
         if sigma < min_sigma:
             raise singular_pose(pose, sigma, min_sigma)
     return q
+
+
+def _least_norm_step(J, e) -> np.ndarray:
+    """``J⁺ e`` for a wide ``J`` of full row rank, ``LinAlgError`` where ``J Jᵀ`` is singular."""
+    return J.T @ np.linalg.solve(J @ J.T, e)
 
 
 def unreached_pose(pose, err: float, iterations: int) -> KinematicsError:

@@ -15,8 +15,10 @@ with ``J_oᵀ h = Wᵀ Σ_i G_iᵀ h_i = Wᵀ Aᵀ h_o``: ``h_o = J_oqᵀ h`` (`
 is the stack of wrenches moved to the COM, ``Wᵀ`` makes the resultant the generalised
 force conjugate to ``ẋ_o`` (identity in the plane).
 
-The arms are non-redundant (n joints each for an object with n DOF), so every ``J_i`` is
-square and the chain has exactly the object's n DOF: ``θ̇ = B(x_o) ẋ_o`` (eq. 1).
+Non-redundant arms (n joints each for an object with n DOF) have square ``J_i`` and the chain
+has exactly the object's n DOF: ``θ̇ = B(x_o) ẋ_o`` (eq. 1). A redundant arm (``n_i > n``) adds its
+self-motion, ``q̇_i = J̄_i J_oi ẋ_o + N_i ν_i`` with the inertia-weighted inverse ``J̄_i``
+(:mod:`coopmanip.model.redundancy`); ``B`` is then built from ``J̄_i`` and the chain's state carries the joints.
 Every arm is used through the arm interface (``ArmModel``): the same equations serve the
 analytic planar arm and arms loaded from URDF.
 """
@@ -70,14 +72,14 @@ def check_grasp_count(n_grasps: int, m: int) -> None:
 
 
 def check_arm_joints(i: int, n_joints: int, n: int, joints=()) -> None:
-    """Arm ``i`` (0-based) is non-redundant: exactly ``n`` joints, the object's DOF, so that its J_i is square
-    (paper eq. 1); :class:`SystemError_` naming the arm otherwise (``joints``: its joint names, for the message)."""
-    if n_joints != n:
+    """Arm ``i`` (0-based) has at least ``n`` joints, the object's DOF, so that its J_i can have full row rank
+    (paper eq. 1; more than ``n``: a redundant arm, :mod:`coopmanip.model.redundancy`); :class:`SystemError_`
+    naming the arm otherwise (``joints``: its joint names, for the message)."""
+    if n_joints < n:
         named = f" (joints = {list(joints)})" if joints else ""
         raise SystemError_(
-            f"arms[{i}]: has {n_joints} joints{named}; the closed-chain model (paper eq. 1) needs "
-            f"non-redundant arms with exactly {n} joints (the object's DOF) so that J_i is square; "
-            f"give each arm {n} joints"
+            f"arms[{i}]: has {n_joints} joints{named}; holding an object of {n} DOF rigidly needs at least {n} "
+            f"joints per arm (paper eq. 1: J_i of full row rank); give each arm {n} joints or more"
         )
 
 
@@ -192,6 +194,11 @@ class CooperativeSystem:
         return self.n * (self.m - 1)
 
     @property
+    def redundant(self) -> bool:
+        """Whether an arm has more joints than the object has DOF (its self-motion is part of the state)."""
+        return any(a.n > self.n for a in self.arms)
+
+    @property
     def n_e(self) -> int:
         """Independently controllable squeeze components (paper §2.3, after eq. 14).
 
@@ -261,13 +268,15 @@ def object_jacobian_dot_xdot(system: CooperativeSystem, x_o, dx_o, i: int) -> np
     return object_jacobian_dot(system, x_o, dx_o, i) @ np.asarray(dx_o, dtype=float)
 
 
-def joint_state(system: CooperativeSystem, x_o, dx_o=None, *, q_near=None, min_sigma: float = 0.0):
+def joint_state(system: CooperativeSystem, x_o, dx_o=None, *, q_near=None, min_sigma: float = 0.0, dq_near=None):
     """Joint positions (and velocities) that hold the object at ``x_o`` (eq. 1).
 
     ``q`` by inverse kinematics of each arm (a planar arm's elbow branch from the
     system; an arm solved by Newton's method from its seed; or kept nearest ``q_near``
-    by continuity), ``q̇ = −J⁻¹ J_o ẋ_o``. Raises :class:`KinematicsError` if a grasp is
-    out of reach or an arm Jacobian's smallest singular value is below ``min_sigma``.
+    by continuity), ``q̇ = −J⁻¹ J_o ẋ_o``. A redundant arm's ``q̇ = J̄ J_oi ẋ_o + N q̇_near``: the
+    self-motion of ``dq_near`` (none without it), :mod:`coopmanip.model.redundancy`. Raises
+    :class:`KinematicsError` if a grasp is out of reach or an arm Jacobian's smallest singular value is
+    below ``min_sigma``.
     """
     G = grasp_poses(system, x_o)
     q = np.empty(system.n_q)
@@ -288,10 +297,29 @@ def joint_state(system: CooperativeSystem, x_o, dx_o=None, *, q_near=None, min_s
                 )
     if dx_o is None:
         return q
+    if system.redundant:
+        return q, _joint_rates(system, x_o, dx_o, q, dq_near)
     J_tip = np.array([arm.tip_jacobian(q[sl]) for arm, sl in zip(system.arms, system.slices)])
     v_grasp = np.array([object_jacobian(system, x_o, i) @ dx_o for i in range(system.m)])
     dq = np.linalg.solve(J_tip, v_grasp[..., None])[..., 0].reshape(system.n_q)
     return q, dq
+
+
+def _joint_rates(system: CooperativeSystem, x_o, dx_o, q, dq_near=None) -> np.ndarray:
+    """``q̇_i = J̄_i J_oi ẋ_o + N_i q̇_near,i`` per arm (``J_i⁻¹ J_oi ẋ_o`` for a square arm): the joint rates
+    that hold the object's ``ẋ_o`` at ``q``, keeping the self-motion of ``dq_near`` (inertia-weighted split)."""
+    from coopmanip.model.redundancy import weighted_inverse
+
+    dq = np.empty(system.n_q)
+    for i, (arm, sl) in enumerate(zip(system.arms, system.slices)):
+        J = arm.tip_jacobian(q[sl])
+        v = object_jacobian(system, x_o, i) @ np.asarray(dx_o, float)
+        if arm.n == system.n:
+            dq[sl] = np.linalg.solve(J, v)
+            continue
+        w = weighted_inverse(J, arm.terms(q[sl], np.zeros(arm.n), system.gravity).M)
+        dq[sl] = w.Jbar @ v + (0.0 if dq_near is None else w.N @ np.asarray(dq_near, float)[sl])
+    return dq
 
 
 def object_state(system: CooperativeSystem, q, dq=None, *, arm: int = 0):
@@ -332,6 +360,10 @@ class ChainTerms:
     g: np.ndarray
     W: np.ndarray | None = None  # (n, n) object rates → object twist (identity in the plane), SPEC §5
     Phi_dot_theta_dot: np.ndarray | None = None  # (nm,) Φ̇θ̇ = J̇_o ẋ_o − J̇_tip q̇ (constraint bias)
+    # redundant arms only (None otherwise): θ̈ at ẍ_o = 0 and no self-motion acceleration,
+    # [0; J̄_i (J̇_oi ẋ_o − J̇_tip,i q̇_i)] (= Ḃ ẋ_o for square arms), and the block-diagonal N_i = I − J̄_i J_tip,i
+    theta_ddot_bias: np.ndarray | None = None
+    N: np.ndarray | None = None
 
 
 def _block_diag(blocks, rows: int, cols: int) -> np.ndarray:
@@ -344,17 +376,18 @@ def _block_diag(blocks, rows: int, cols: int) -> np.ndarray:
     return out
 
 
-def chain_terms(system: CooperativeSystem, x_o, dx_o, q=None, dq=None) -> ChainTerms:
+def chain_terms(system: CooperativeSystem, x_o, dx_o, q=None, dq=None, *, dq_near=None) -> ChainTerms:
     """Evaluate the constraint Jacobians, ``B``, ``Ḃ`` and the unreduced dynamics (eq. 1, 4).
 
-    ``q, q̇`` are computed from the object state if not given (they must then be
-    consistent with it: the arms hold the object). Each arm is evaluated once
+    ``q, q̇`` are computed from the object state if not both given (``q`` then seeds the inverse
+    kinematics and ``dq_near`` gives a redundant arm's self-motion, :func:`joint_state`); given, they
+    must be consistent with it: the arms hold the object. Each arm is evaluated once
     (``arm.terms``), the object through its model.
     """
     x_o = np.asarray(x_o, dtype=float)
     dx_o = np.asarray(dx_o, dtype=float)
     if q is None or dq is None:
-        q, dq = joint_state(system, x_o, dx_o, q_near=q)
+        q, dq = joint_state(system, x_o, dx_o, q_near=q, dq_near=dq_near)
     q, dq = np.asarray(q, float), np.asarray(dq, float)
     obj, m, n, n_q = system.obj, system.m, system.n, system.n_q
     gj = obj.grasp_jacobians(x_o, dx_o)
@@ -363,19 +396,42 @@ def chain_terms(system: CooperativeSystem, x_o, dx_o, q=None, dq=None) -> ChainT
     J_oq = _block_diag(gj.G, n * m, n * m)
     J = -_block_diag([t.J for t in arm_terms], n * m, n_q)
     # q̇ = J_tip⁻¹ J_oi ẋ_o per arm; Ḃ_q = J_tip⁻¹ (J̇_oi − J̇_tip B_q); one batched solve for all arms
-    J_tip = np.array([t.J for t in arm_terms])
-    B_q = np.linalg.solve(J_tip, np.array(gj.J_o))
-    Bdot_q = np.linalg.solve(J_tip, np.array([dJ - t.Jdot @ bq for dJ, t, bq in zip(gj.J_o_dot, arm_terms, B_q)]))
     B = np.zeros((n + n_q, n))
     B[:n] = np.eye(n)
-    B[n:] = B_q.reshape(n_q, n)
     Bdot = np.zeros((n + n_q, n))
-    Bdot[n:] = Bdot_q.reshape(n_q, n)
     Phi_dot_theta_dot = np.concatenate([dJ @ dx_o - t.Jdot_qdot for dJ, t in zip(gj.J_o_dot, arm_terms)])
+    bias = N = None
+    if system.redundant:
+        bias, N = _redundant_rows(system, gj, arm_terms, B, Bdot, Phi_dot_theta_dot)
+    else:
+        J_tip = np.array([t.J for t in arm_terms])
+        B_q = np.linalg.solve(J_tip, np.array(gj.J_o))
+        Bdot_q = np.linalg.solve(J_tip, np.array([dJ - t.Jdot @ bq for dJ, t, bq in zip(gj.J_o_dot, arm_terms, B_q)]))
+        B[n:] = B_q.reshape(n_q, n)
+        Bdot[n:] = Bdot_q.reshape(n_q, n)
     M = _block_diag([obj.mass_matrix(x_o), *[t.M for t in arm_terms]], n + n_q, n + n_q)
     C = _block_diag([obj.coriolis_matrix(x_o, dx_o), *[t.C for t in arm_terms]], n + n_q, n + n_q)
     g = np.concatenate([obj.gravity_vector(system.gravity), *[t.g for t in arm_terms]])
-    return ChainTerms(x_o, dx_o, q, dq, J_o, J_oq, J, B, Bdot, M, C, g, gj.W, Phi_dot_theta_dot)
+    return ChainTerms(x_o, dx_o, q, dq, J_o, J_oq, J, B, Bdot, M, C, g, gj.W, Phi_dot_theta_dot, bias, N)
+
+
+def _redundant_rows(system: CooperativeSystem, gj, arm_terms, B, Bdot, Phi_dot_theta_dot):
+    """Fill ``B``'s and ``Ḃ``'s joint rows with ``B_q,i = J̄_i J_oi`` and ``Ḃ_q,i = J̄̇_i J_oi + J̄_i J̇_oi``
+    (:mod:`coopmanip.model.redundancy`; ``J⁻¹`` for a square arm); return ``(θ̈_bias, N)`` (:class:`ChainTerms`)."""
+    from coopmanip.model.redundancy import weighted_inverse, weighted_inverse_dot
+
+    n, n_q = system.n, system.n_q
+    bias = np.zeros(n + n_q)
+    N = np.zeros((n_q, n_q))
+    for i, (t, sl) in enumerate(zip(arm_terms, system.slices)):
+        w = weighted_inverse(t.J, t.M)
+        Jbar_dot = weighted_inverse_dot(w, t.J, t.Jdot, t.M, t.C + t.C.T)  # Ṁ = C + Cᵀ (Christoffel C)
+        rows = slice(n + sl.start, n + sl.stop)
+        B[rows] = w.Jbar @ gj.J_o[i]
+        Bdot[rows] = Jbar_dot @ gj.J_o[i] + w.Jbar @ gj.J_o_dot[i]
+        bias[rows] = w.Jbar @ Phi_dot_theta_dot[n * i: n * (i + 1)]
+        N[sl, sl] = w.N
+    return bias, N
 
 
 @dataclass(frozen=True)

@@ -76,6 +76,7 @@ from coopmanip.model.interface import (
     ArmTerms,
     KinematicsError,
     friction_law,
+    newton_inverse_kinematics,
     singular_pose,
     unreached_pose,
 )
@@ -83,6 +84,15 @@ from coopmanip.model.objects import rotation_rpy, transform
 
 __all__ = ["UrdfArm", "UrdfError", "ArmKinematicsError", "TipSolver", "scale_inertials", "arm_record", "read_urdf",
            "parse_urdf", "chain_joints", "MAX_URDF_BYTES", "MAX_URDF_LINKS", "MAX_URDF_VALUE"]
+
+
+def tip_error(target, T) -> np.ndarray:
+    """The pose error ``[p* − p; log(R* Rᵀ)]`` (world axes, the twist's coordinates) of the tip transform ``T``
+    against ``target``: what Newton's method drives to zero (the compiled solver's error, for any joint count)."""
+    e = np.empty(6)
+    e[:3] = target[:3, 3] - T[:3, 3]
+    e[3:] = _pinocchio().log3(target[:3, :3] @ T[:3, :3].T)
+    return e
 
 
 class UrdfError(ValueError):
@@ -719,7 +729,10 @@ class UrdfArm:
         """
         target = np.asarray(pose, dtype=float)
         q0 = self.q_home if q_near is None else q_near
-        return self.solve_tip(target[:3, :3], target[:3, 3], q0)[0]
+        if self.n == 6:
+            return self.solve_tip(target[:3, :3], target[:3, 3], q0)[0]
+        return newton_inverse_kinematics(lambda q: tip_error(target, self.tip_pose(q)), self.tip_jacobian, q0,
+                                         target, min_sigma=self.ik_min_sigma)
 
     def solve_tip(self, R_target, p_target, q_seed) -> tuple[np.ndarray, np.ndarray]:
         """Inverse kinematics to the tip rotation ``R_target`` and position ``p_target`` from ``q_seed``.
