@@ -339,7 +339,7 @@ _PRISMATIC_ELBOW = _REVOLUTE_ELBOW.replace("revolute", "prismatic")
         ("tip_frame", ["system.arms[0].tip_frame", "'tool9'", "not a link or joint"]),
         ("joint_name", ["system.arms[0].joints", "'elbow_jont'", "not a joint"]),
         ("prismatic", ["system.arms[0].joints", "'elbow_joint'", "not revolute"]),
-        ("three_joints", ["system.arms[0].joints", "3 joints", "exactly six"]),
+        ("three_joints", ["system.arms[0].joints", "3 joints", "at least six"]),
         ("unreachable", ["task path at t =", "arm 1"]),
         ("singular", ["task path at t = 0.000 s", "near a singularity"]),
         ("euler", ["task.waypoints[2]", "pitch 85°", "within 10° of ±90°"]),

@@ -276,7 +276,7 @@ def _obj(m):
 
 def test_refuses_an_arm_with_two_joints():
     arm2 = Arm(lengths=(0.2, 0.2), masses=(1, 1), com=(0.1, 0.1), inertias=(0.01, 0.01))
-    with pytest.raises(SystemError_, match=r"arms\[1\]: has 2 joints.*exactly 3 joints"):
+    with pytest.raises(SystemError_, match=r"arms\[1\]: has 2 joints.*exactly 3"):
         CooperativeSystem(arms=(uarm2_arm(), arm2), obj=_obj(2))
 
 

@@ -253,7 +253,7 @@ def test_urdf_arm_refuses_per_joint_lists_of_the_wrong_length():
 def test_spatial_system_refuses_an_arm_without_six_joints():
     arm = UrdfArm(chain_urdf(), "tip", ("j1", "j2", "j3"))
     obj = SpatialObject(1.0, np.eye(3) * 0.01, ((0, 0, 0, 0, 0, 0),))
-    with pytest.raises(SystemError_, match=r"arms\[0\]: has 3 joints \(joints = \['j1', 'j2', 'j3'\]\).*exactly 6"):
+    with pytest.raises(SystemError_, match=r"arms\[0\]: has 3 joints \(joints = \['j1', 'j2', 'j3'\]\).*at least 6"):
         CooperativeSystem(arms=(arm,), obj=obj)
 
 

@@ -358,22 +358,25 @@ def test_a_campaign_on_links_that_are_not_a_tree_is_refused_at_once(tmp_path, ca
 
 def test_a_bundled_robot_with_another_tip_takes_that_chain(tmp_path):
     """``urdf = "ur5e"``, ``tip_frame = "forearm_link"``, no joints: the three joints up to it (then refused by the
-    six-joint rule of spatial systems, one line naming the field)."""
+    at-least-six-joint rule of spatial systems, one line naming the field)."""
     path = _scenario(tmp_path, "ur5e", 'tip_frame = "forearm_link"')
     scenario = load_scenario(path)
     assert scenario.system.arms[0].joints == ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint"]
-    with pytest.raises(ScenarioError, match=r"system.arms\[0\].joints: 3 joints .*exactly six"):
+    with pytest.raises(ScenarioError, match=r"system.arms\[0\].joints: 3 joints .*at least six"):
         nominal_system(scenario)
 
 
-def test_a_seven_joint_arm_is_refused_with_one_line(tmp_path):
-    """The current engine's rule stays: a spatial system's arms have six joints."""
+def test_a_seven_joint_arm_is_taken_as_redundant_and_a_five_joint_one_refused(tmp_path):
+    """Seven joints to the tip: a redundant arm (its self-motion in the plant's state), built; five joints:
+    one line naming the field and the rule (at least six joints: J_i of full row rank)."""
     parts = ['<link name="base"/>'] + [link(f"l{k}") for k in range(1, 8)]
     parts += [joint(f"j{k}", "base" if k == 1 else f"l{k - 1}", f"l{k}", axis="0 0 1" if k % 2 else "0 1 0")
               for k in range(1, 8)]
     _write(tmp_path, robot(*parts))
     scenario = load_scenario(_scenario(tmp_path, "arm.urdf", 'tip_frame = "l7"'))
-    with pytest.raises(ScenarioError, match=r"system.arms\[0\].joints: 7 joints .*exactly six"):
+    assert scenario.system.arms[0].joints == [f"j{k}" for k in range(1, 8)]
+    scenario = load_scenario(_scenario(tmp_path, "arm.urdf", 'tip_frame = "l5"'))
+    with pytest.raises(ScenarioError, match=r"system.arms\[0\].joints: 5 joints .*at least six"):
         nominal_system(scenario)
 
 

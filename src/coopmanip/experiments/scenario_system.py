@@ -229,7 +229,7 @@ class SystemSpec(_Spec):
             try:  # the cooperative system's rules (coopmanip.model.system)
                 if not self.spatial:  # (arms from URDF: their chain is checked by the build, naming joints)
                     for i, arm in enumerate(self.arms):
-                        check_arm_joints(i, arm.n_joints, self.n)
+                        check_arm_joints(i, arm.n_joints, self.n, analytic=True)
                 check_grasp_count(len(self.object.grasps), len(self.arms))
                 if self.elbows is not None:
                     check_elbows(self.elbows, len(self.arms))

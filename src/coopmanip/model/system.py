@@ -71,10 +71,16 @@ def check_grasp_count(n_grasps: int, m: int) -> None:
         raise SystemError_(f"object.grasps: {n_grasps} grasps for {m} arms; give one per arm")
 
 
-def check_arm_joints(i: int, n_joints: int, n: int, joints=()) -> None:
+def check_arm_joints(i: int, n_joints: int, n: int, joints=(), *, analytic: bool = False) -> None:
     """Arm ``i`` (0-based) has at least ``n`` joints, the object's DOF, so that its J_i can have full row rank
-    (paper eq. 1; more than ``n``: a redundant arm, :mod:`coopmanip.model.redundancy`); :class:`SystemError_`
-    naming the arm otherwise (``joints``: its joint names, for the message)."""
+    (paper eq. 1; more than ``n``: a redundant arm, :mod:`coopmanip.model.redundancy`); an ``analytic`` planar
+    arm (:class:`~coopmanip.model.arm.Arm`, closed-form 3R inverse kinematics) exactly ``n``.
+    :class:`SystemError_` naming the arm otherwise (``joints``: its joint names, for the message)."""
+    if analytic and n_joints != n:
+        raise SystemError_(
+            f"arms[{i}]: has {n_joints} joints; the analytic planar arm (closed-form 3R inverse kinematics) has "
+            f"exactly {n}; give it {n} links, or load a redundant planar arm from URDF (PlanarProjection)"
+        )
     if n_joints < n:
         named = f" (joints = {list(joints)})" if joints else ""
         raise SystemError_(
@@ -130,6 +136,8 @@ class CooperativeSystem:
     _constants: dict = field(init=False, repr=False, compare=False, default_factory=dict)
 
     def __post_init__(self) -> None:
+        from coopmanip.model.arm import Arm
+
         arms = tuple(self.arms)
         object.__setattr__(self, "arms", arms)
         m, n = len(arms), self.obj.n
@@ -143,7 +151,7 @@ class CooperativeSystem:
                 raise SystemError_(
                     f"arms[{i}]: its tip twist has {arm.n_twist} components but the object has n = {n} DOF; use {fix}"
                 )
-            check_arm_joints(i, arm.n, n, getattr(arm, "joints", None) or ())
+            check_arm_joints(i, arm.n, n, getattr(arm, "joints", None) or (), analytic=type(arm) is Arm)
         object.__setattr__(self, "elbows", check_elbows(self.elbows, m))
         dim = self.obj.gravity_dim
         gravity = DEFAULT_GRAVITY[n] if self.gravity is None else tuple(float(g) for g in np.ravel(self.gravity))
