@@ -38,6 +38,8 @@ __all__ = [
     "squeeze_partition",
     "position_torques",
     "squeeze_torques",
+    "redundant_passive_matrix",
+    "check_redundant_passive",
 ]
 
 
@@ -236,6 +238,13 @@ def position_torques(system: CooperativeSystem, terms: ChainTerms, ddx_c, postur
     passive = _passive(system)
     if not passive.any():
         h_oM = _tile(resultant / system.m, system.m)  # A (AᵀA)⁻¹ W⁻ᵀτ_v1, AᵀA = m I
+    elif terms.N is not None:  # redundant arms: eq. (11) with the self-motion acceleration as unknowns too
+        lhs = redundant_passive_matrix(system, terms)
+        M_N = terms.M[n:, n:] @ terms.N
+        rhs = np.concatenate([resultant, tau_q[passive]])
+        sol = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
+        h_oM, delta = sol[: lhs.shape[1] - system.n_q], sol[lhs.shape[1] - system.n_q:]
+        tau_q = tau_q + M_N @ delta
     else:
         A = system_constant(system, "resultant_matrix", resultant_matrix)
         lhs = np.vstack([A.T, JT_Joq_invT[passive]])
@@ -244,6 +253,41 @@ def position_torques(system: CooperativeSystem, terms: ChainTerms, ddx_c, postur
     tau = tau_q - JT_Joq_invT @ h_oM
     tau[passive] = 0.0
     return tau
+
+
+def redundant_passive_matrix(system: CooperativeSystem, terms: ChainTerms) -> np.ndarray:
+    """Eq. (11) generalised to redundant arms: ``[Aᵀ 0; Jᵀ_P J_oq⁻ᵀ  −(M N)_P]`` ((n + n_p) × (nm + n_q)), whose
+    unknowns are the motion wrenches ``h_oM`` and a self-motion acceleration ``δ`` (applied as ``N δ``, so it moves
+    no tip): the resultant gives the object's acceleration, and the passive joints' torque
+    ``[τ_v2 + M N δ − Jᵀ J_oq⁻ᵀ h_oM]_P`` is zero. A passive set is admissible where this matrix has full row rank
+    n + n_p (:func:`check_redundant_passive`)."""
+    passive = _passive(system)
+    n = system.n
+    A = system_constant(system, "resultant_matrix", resultant_matrix)
+    JT_Joq_invT = -squeeze_matrix(terms).T
+    M_N = terms.M[n:, n:] @ terms.N
+    top = np.hstack([A.T, np.zeros((n, system.n_q))])
+    return np.vstack([top, np.hstack([JT_Joq_invT[passive], -M_N[passive]])])
+
+
+#: The smallest singular value of :func:`redundant_passive_matrix` (relative to its largest) below which a
+#: passive set of redundant arms is refused: the passive torques could not be held at zero.
+MIN_PASSIVE_RANK_RATIO = 1e-8
+
+
+def check_redundant_passive(system: CooperativeSystem, terms: ChainTerms) -> None:
+    """:class:`SystemError_` naming the rank condition where the passive joints of redundant arms leave the object
+    uncontrollable at ``terms``' pose (:func:`redundant_passive_matrix` of rank below n + n_p)."""
+    if not _passive(system).any() or terms.N is None:
+        return
+    sv = np.linalg.svd(redundant_passive_matrix(system, terms), compute_uv=False)
+    if not sv[-1] > MIN_PASSIVE_RANK_RATIO * sv[0]:
+        joints = np.flatnonzero(_passive(system)).tolist()
+        raise SystemError_(
+            f"system.passive: the passive joints {joints} leave the object uncontrollable at the task's start: "
+            f"rank [Aᵀ 0; Jᵀ_P J_oq⁻ᵀ −(M N)_P] < n + n_p = {system.n + len(joints)} (generalised eq. 11: neither the "
+            "other arms' wrenches nor their self-motion can hold those joints at zero torque); make other joints "
+            "passive")
 
 
 def squeeze_torques(system: CooperativeSystem, terms: ChainTerms, lam_c, partition: SqueezePartition | None = None):

@@ -18,6 +18,7 @@ from coopmanip.controllers.compensation import FrictionCompensation, compensatio
 from coopmanip.forces import (
     MAX_PARTITION_CONDITION,
     SqueezePartition,
+    check_redundant_passive,
     object_wrenches,
     position_torques,
     split_wrench,
@@ -125,6 +126,8 @@ class CooperativeController:
                 v = np.broadcast_to(np.asarray(getattr(self.squeeze, name), float), (k,)).copy()
                 object.__setattr__(self.squeeze, name, v)
         object.__setattr__(self, "_controlled", controlled)
+        if sys_.redundant and sys_.n_passive:  # generalised eq. (11): its rank condition at the task's start
+            check_redundant_passive(sys_, chain_terms(sys_, self.task.reference(0.0)[0], np.zeros(sys_.n)))
         comp = self.compensation
         if comp is not None:
             if comp.viscous.size != sys_.n_q:

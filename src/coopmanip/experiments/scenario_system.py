@@ -16,9 +16,11 @@ from coopmanip.model.uarm2 import UARM2_JOINTS_PER_ARM, UNDERACTUATED_JOINT
 from coopmanip.model.ur5e import UR5E_HOME, UR5E_JOINTS, UR5E_TIP
 
 #: Bundled robots: what an arm table with ``urdf = NAME`` takes by default (tip frame, joint names
-#: root first, IK seed in degrees: the branch of :data:`coopmanip.model.ur5e.UR5E_HOME`).
-BUNDLED_ARMS: dict[str, tuple[str, tuple[str, ...], tuple[float, ...]]] = {
+#: root first, IK seed in degrees: the branch of :data:`coopmanip.model.ur5e.UR5E_HOME`; ``None``: the
+#: start the build chooses, SPEC §8). ``"panda"``: the seven-joint Franka Panda to its flange, a redundant arm.
+BUNDLED_ARMS: dict[str, tuple[str, tuple[str, ...], tuple[float, ...] | None]] = {
     "ur5e": (UR5E_TIP, UR5E_JOINTS, tuple(math.degrees(a) for a in UR5E_HOME)),
+    "panda": ("panda_link8", tuple(f"panda_joint{k}" for k in range(1, 8)), None),
 }
 _PLANAR_ARM_KEYS = ("lengths", "masses", "com", "inertias")
 _URDF_ARM_KEYS = ("tip_frame", "joints", "q_home", "locked")
@@ -114,7 +116,7 @@ class ArmSpec(_Spec):
             if not same_chain:  # another tip, other joints or locks: the bundled URDF's chain, checked
                 joints = _urdf_chain(self.urdf, self.tip_frame or tip, self.joints, self.locked)
             _set(self, tip_frame=self.tip_frame or tip, joints=list(joints),
-                 q_home=self.q_home if self.q_home is not None or not same_chain else list(home))
+                 q_home=self.q_home if self.q_home is not None or not same_chain or home is None else list(home))
         n = len(self.joints)
         for name in ("q_home", "passive"):
             v = getattr(self, name)

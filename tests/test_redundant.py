@@ -1,0 +1,306 @@
+"""Redundant arms (seven-joint Pandas holding a bar): theory oracles of :mod:`coopmanip.model.redundancy`,
+the plant with self-motion and the null-space posture law.
+
+* the dynamically consistent inverse: ``J J̄ = I``, ``N² = N``, ``J N = 0``, ``M N = Nᵀ M`` (``N`` is
+  ``M``-symmetric), ``J̄ᵀ M N = 0``; ``J̄ = J⁻¹`` and ``N = 0`` for a square arm; ``J̄̇`` and ``Ḃ`` against
+  finite differences along the motion;
+* the plant's constrained dynamics against Pinocchio's ``constraintDynamics`` (the object a free flyer, each
+  grasp a 6-D contact) at states with self-motion, friction and a random torque;
+* energy conservation with self-motion, the loop closed along the run;
+* the posture law's torque changes neither ``ẍ_o`` nor the wrenches (1e-9), only the self-motion;
+* the reduced model (posture off) predicts the plant's ``ẍ_o``; ``Ṁ̄ − 2C̄`` is skew;
+* the bundled pair's closed loop tracks the bar and keeps the joint speeds within the URDF's limits.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from helpers import cli, one_error_line
+from test_spatial import _pinocchio_closed_chain
+
+from coopmanip.controllers.cooperative import Measurement
+from coopmanip.experiments.build import build_experiment, nominal_system
+from coopmanip.experiments.scenario import ScenarioError, load_scenario
+from coopmanip.forces import position_torques, split_wrench
+from coopmanip.model.objects import euler_rate_matrix, euler_rate_matrix_dot, rotation_rpy
+from coopmanip.model.redundancy import PostureLaw, weighted_inverse, weighted_inverse_dot
+from coopmanip.model.system import (
+    CooperativeSystem,
+    chain_terms,
+    grasp_poses,
+    joint_state,
+    kinetic_energy,
+    potential_energy,
+    reduced_dynamics,
+)
+from coopmanip.model.urdf import UrdfArm
+from coopmanip.plant import Plant, constrained_dynamics
+
+SCENARIO = "panda-full-game"
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario(SCENARIO)
+
+
+@pytest.fixture(scope="module")
+def pair(scenario) -> CooperativeSystem:
+    """The bundled Panda pair's nominal system, no friction (the build's start as each arm's q_home)."""
+    return nominal_system(scenario)
+
+
+@pytest.fixture(scope="module")
+def pair_with_friction(pair) -> CooperativeSystem:
+    arms = tuple(UrdfArm(a.urdf, a.tip_frame, a.joints, base=a.base, q_home=a.q_home, viscous=(0.5,) * 7,
+                         coulomb=(0.3,) * 7, coulomb_velocity=0.2) for a in pair.arms)
+    return CooperativeSystem(arms=arms, obj=pair.obj, gravity=pair.gravity)
+
+
+def start_pose(scenario) -> np.ndarray:
+    from coopmanip.experiments.build import build_task
+
+    return np.asarray(build_task(scenario).reference(0.0)[0], float)
+
+
+def random_state(system, x0, seed):
+    """A state of the closed chain near ``x0``, with object motion and self-motion (random ``q̇_near``)."""
+    rng = np.random.default_rng(seed)
+    x = x0 + rng.uniform(-1, 1, 6) * [0.02, 0.02, 0.02, 0.05, 0.05, 0.05]
+    dx = rng.uniform(-1, 1, 6) * [0.1, 0.1, 0.1, 0.3, 0.3, 0.3]
+    q = joint_state(system, x)
+    _, dq = joint_state(system, x, dx, q_near=q, dq_near=rng.normal(size=system.n_q) * 0.5)
+    return x, dx, q, dq
+
+
+def self_motion(system, q, dq) -> float:
+    """The size of the self-motion in ``q̇``: ``max |N_i q̇_i|``."""
+    out = 0.0
+    for arm, sl in zip(system.arms, system.slices):
+        t = arm.terms(q[sl], dq[sl], system.gravity)
+        out = max(out, np.abs(weighted_inverse(t.J, t.M).N @ dq[sl]).max())
+    return out
+
+
+# ---------------------------------------------------------------- the inverse and its projector
+
+
+def test_the_dynamically_consistent_inverse_and_its_projector(pair, scenario):
+    x0 = start_pose(scenario)
+    for seed in range(3):
+        x, dx, q, dq = random_state(pair, x0, seed)
+        for arm, sl in zip(pair.arms, pair.slices):
+            t = arm.terms(q[sl], dq[sl], pair.gravity)
+            w = weighted_inverse(t.J, t.M)
+            np.testing.assert_allclose(t.J @ w.Jbar, np.eye(6), atol=1e-10)
+            np.testing.assert_allclose(w.N @ w.N, w.N, atol=1e-10)
+            np.testing.assert_allclose(t.J @ w.N, 0.0, atol=1e-10)
+            np.testing.assert_allclose(t.M @ w.N, (t.M @ w.N).T, atol=1e-10)  # M N = Nᵀ M: M-symmetric
+            np.testing.assert_allclose(w.Jbar.T @ t.M @ w.N, 0.0, atol=1e-10)
+            assert np.linalg.matrix_rank(w.N, tol=1e-8) == 1  # one joint more than the object's six DOF
+
+
+def test_the_inverse_of_a_square_arm_is_its_inverse():
+    from coopmanip.model.ur5e import ur5e_box_system
+
+    arm = ur5e_box_system(2).arms[0]
+    q = np.asarray(arm.q_home) + 0.1
+    t = arm.terms(q, np.zeros(6), (0.0, 0.0, -9.81))
+    w = weighted_inverse(t.J, t.M)
+    np.testing.assert_allclose(w.Jbar, np.linalg.inv(t.J), atol=1e-10 * np.abs(w.Jbar).max())
+    np.testing.assert_allclose(w.N, 0.0, atol=1e-10)
+
+
+def test_the_inverse_and_B_follow_the_motion(pair, scenario):
+    """``J̄̇`` (Ṁ = C + Cᵀ) and ``Ḃ`` against central differences along ``(ẋ_o, q̇)``, self-motion included;
+    ``B``'s joint rows satisfy the velocity constraint ``J_tip B_q = J_o``."""
+    x, dx, q, dq = random_state(pair, start_pose(scenario), 4)
+    eps = 1e-6
+    for arm, sl in zip(pair.arms, pair.slices):
+        t = arm.terms(q[sl], dq[sl], pair.gravity)
+        w = weighted_inverse(t.J, t.M)
+        plus, minus = (arm.terms(q[sl] + s * eps * dq[sl], dq[sl], pair.gravity) for s in (1, -1))
+        fd = (weighted_inverse(plus.J, plus.M).Jbar - weighted_inverse(minus.J, minus.M).Jbar) / (2 * eps)
+        np.testing.assert_allclose(weighted_inverse_dot(w, t.J, t.Jdot, t.M, t.C + t.C.T), fd,
+                                   atol=1e-6 * np.abs(fd).max())
+    terms = chain_terms(pair, x, dx, q, dq)
+    n = pair.n
+    for i, sl in enumerate(pair.slices):
+        np.testing.assert_allclose(-terms.J[6 * i: 6 * i + 6, sl] @ terms.B[n + sl.start: n + sl.stop],
+                                   terms.J_o[6 * i: 6 * i + 6], atol=1e-10)
+    plus, minus = (chain_terms(pair, x + s * eps * dx, dx, q + s * eps * dq, dq) for s in (1, -1))
+    fd = (plus.B - minus.B) / (2 * eps)
+    np.testing.assert_allclose(terms.Bdot, fd, atol=1e-6 * np.abs(fd).max())
+
+
+# ---------------------------------------------------------------- the plant
+
+
+def test_constrained_dynamics_against_pinocchios_constraint_dynamics(pair_with_friction, scenario):
+    """Pinocchio's own closed-chain dynamics (as ``tests/test_spatial.py`` for six joints) gives our plant's
+    ``ẍ_o`` and ``q̈`` of two seven-joint arms, at states with self-motion, with friction and a torque."""
+    import pinocchio as pin
+
+    system = pair_with_friction
+    model, body, tips = _pinocchio_closed_chain(system)
+    data = model.createData()
+    rng = np.random.default_rng(5)
+    for seed in range(3):
+        x, dx, q, dq = random_state(system, start_pose(scenario), seed)
+        assert self_motion(system, q, dq) > 1e-2
+        tau = rng.normal(size=system.n_q) * 5.0
+        acc = constrained_dynamics(system, x, dx, q, dq, tau)
+        tau_f = np.concatenate([a.friction(dq[sl]) for a, sl in zip(system.arms, system.slices)])
+        R, E = rotation_rpy(x[3:]), euler_rate_matrix(x[3:])
+        w_b, v_b = R.T @ (E @ dx[3:]), R.T @ dx[:3]
+        T_o = pin.SE3(R, x[:3])
+        contacts, datas = pin.StdVec_RigidConstraintModel(), pin.StdVec_RigidConstraintData()
+        for fid, target in zip(tips, system.obj.grasp_targets(x)):
+            frame = model.frames[fid]
+            grasp = T_o.inverse() * pin.SE3(target[:3, :3], target[:3, 3])
+            contacts.append(pin.RigidConstraintModel(pin.ContactType.CONTACT_6D, model, frame.parentJoint,
+                                                     frame.placement, body, grasp, pin.ReferenceFrame.LOCAL))
+            datas.append(contacts[-1].createData())
+        pin.initConstraintDynamics(model, data, contacts, datas)
+        q_full = np.concatenate([x[:3], pin.Quaternion(R).coeffs(), q])
+        v_full = np.concatenate([v_b, w_b, dq])
+        ddq = pin.constraintDynamics(model, data, q_full, v_full, np.concatenate([np.zeros(6), tau + tau_f]),
+                                     contacts, datas, pin.ProximalSettings(1e-14, 1e-12, 50))
+        scale = 1e-9 * (1 + np.abs(ddq).max())
+        np.testing.assert_allclose(R @ (ddq[:3] + np.cross(w_b, v_b)), acc.ddx_o[:3], atol=scale)
+        np.testing.assert_allclose(R @ ddq[3:6], E @ acc.ddx_o[3:] + euler_rate_matrix_dot(x[3:], dx[3:]) @ dx[3:],
+                                   atol=scale)
+        np.testing.assert_allclose(ddq[6:], acc.ddq, atol=scale)
+
+
+def test_energy_is_conserved_with_self_motion_and_the_loop_stays_closed(pair, scenario):
+    """Zero torque, no friction, gravity: the bar and the arms fall with the arms' self-motion started; KE + V
+    is constant (1e-7 of |ΔKE|: RK4 at 1 ms plus the projection's O(h⁵) corrections) and every tip stays on
+    its grasp (1e-11) along the run."""
+    plant = Plant(pair, substeps=1)
+    x, dx, q, dq = random_state(pair, start_pose(scenario), 7)
+    from coopmanip.plant import PlantState
+
+    state = PlantState(0.0, x, dx, q, dq)
+    assert self_motion(pair, q, dq) > 1e-2
+
+    def energy(s):
+        return kinetic_energy(chain_terms(pair, s.x_o, s.dx_o, s.q, s.dq)) + potential_energy(pair, s.x_o, s.q)
+
+    E0, K0 = energy(state), kinetic_energy(chain_terms(pair, x, dx, q, dq))
+    for _ in range(100):
+        state = plant.step(state, np.zeros(pair.n_q), 1e-3)
+        for i, (arm, sl) in enumerate(zip(pair.arms, pair.slices)):
+            np.testing.assert_allclose(arm.tip_pose(state.q[sl]), grasp_poses(pair, state.x_o)[i], atol=1e-11)
+    K = kinetic_energy(chain_terms(pair, state.x_o, state.dx_o, state.q, state.dq))
+    assert abs(K - K0) > 0.1  # gravity did real work (J)
+    assert abs(energy(state) - E0) <= 1e-7 * abs(K - K0)
+
+
+# ---------------------------------------------------------------- the posture law and the reduced model
+
+
+def test_the_posture_torque_moves_neither_the_object_nor_the_squeeze(pair, scenario):
+    """At states with self-motion: the torques with the posture law and without it give the same ẍ_o and the
+    same end-effector wrenches (1e-9 of their scale) in the plant; their q̈ differ by exactly ``N ζ``, and the
+    torque difference is large (so the check could fail)."""
+    plant = Plant(pair)
+    x0 = start_pose(scenario)
+    law = PostureLaw(np.full(14, 25.0), np.full(14, 10.0), np.concatenate([a.q_home for a in pair.arms]) + 0.3)
+    for seed in range(3):
+        x, dx, q, dq = random_state(pair, x0, seed)
+        terms = chain_terms(pair, x, dx, q, dq)
+        ddx_c = np.random.default_rng(seed).normal(size=6)
+        zeta = law.stiffness * (law.reference - q) - law.damping * dq
+        tau_off = position_torques(pair, terms, ddx_c)
+        tau_on = position_torques(pair, terms, ddx_c, zeta)
+        assert np.abs(tau_on - tau_off).max() > 1e-2  # N m: seven orders above the tolerance below
+        from coopmanip.plant import PlantState
+
+        state = PlantState(0.0, x, dx, q, dq)
+        off, on = plant.outputs(state, tau_off), plant.outputs(state, tau_on)
+        np.testing.assert_allclose(on.ddx_o, off.ddx_o, atol=1e-9 * (1 + np.abs(off.ddx_o).max()))
+        np.testing.assert_allclose(off.ddx_o, ddx_c, atol=1e-9 * (1 + np.abs(ddx_c).max()))
+        np.testing.assert_allclose(on.h, off.h, atol=1e-9 * (1 + np.abs(off.h).max()))
+        h_oS = [split_wrench(pair, plant.object_wrenches(state, a.h))[0] for a in (on, off)]
+        np.testing.assert_allclose(h_oS[0], h_oS[1], atol=1e-9 * (1 + np.abs(off.h).max()))
+        np.testing.assert_allclose(on.ddq - off.ddq, terms.N @ zeta, atol=1e-9 * (1 + np.abs(zeta).max()))
+
+
+def test_the_reduced_model_predicts_the_object_acceleration(pair, scenario):
+    """Posture law off, any torque: ``M̄ ẍ_o = Bᵀ[0; τ] − Bᵀ(M θ̈_bias + C θ̇ + g)`` is the plant's ẍ_o; with no
+    self-motion velocity the bias is ``C̄ ẋ_o + ḡ`` (eq. 7); ``Ṁ̄ − 2C̄`` is skew (Ṁ̄ by central differences along
+    the motion)."""
+    x0 = start_pose(scenario)
+    rng = np.random.default_rng(2)
+    n = pair.n
+    for seed in range(3):
+        x, dx, q, dq = random_state(pair, x0, seed)
+        tau = rng.normal(size=pair.n_q) * 5.0
+        terms = chain_terms(pair, x, dx, q, dq)
+        dyn = reduced_dynamics(terms)
+        theta_dot = np.concatenate([dx, dq])
+        bias = terms.B.T @ (terms.M @ terms.theta_ddot_bias + terms.C @ theta_dot + terms.g)
+        predicted = np.linalg.solve(dyn.M, terms.B[n:].T @ tau - bias)
+        acc = constrained_dynamics(pair, x, dx, q, dq, tau)
+        np.testing.assert_allclose(predicted, acc.ddx_o, atol=1e-9 * (1 + np.abs(acc.ddx_o).max()))
+        q0, dq0 = joint_state(pair, x, dx, q_near=q)  # no self-motion
+        t0 = chain_terms(pair, x, dx, q0, dq0)
+        d0 = reduced_dynamics(t0)
+        bias0 = t0.B.T @ (t0.M @ t0.theta_ddot_bias + t0.C @ np.concatenate([dx, dq0]) + t0.g)
+        np.testing.assert_allclose(d0.C @ dx + d0.g, bias0, atol=1e-9 * (1 + np.abs(bias0).max()))
+        eps = 1e-6
+        plus, minus = (reduced_dynamics(chain_terms(pair, x + s * eps * dx, dx, q + s * eps * dq, dq)).M
+                       for s in (1, -1))
+        S = (plus - minus) / (2 * eps) - 2 * dyn.C
+        np.testing.assert_allclose(S, -S.T, atol=1e-6 * (1 + np.abs(dyn.C).max()))
+
+
+def test_the_controller_reads_the_self_motion_from_the_encoders(pair, scenario):
+    """The controller's model holds the encoders' self-motion (``dq_near``): with the posture law its torque
+    depends on the self-motion velocity, without it the object command does not change the null space."""
+    ex = build_experiment(scenario)
+    ctl = ex.controller
+    assert ctl.posture is not None and ctl.system.redundant
+    x, dx, q, dq = random_state(ctl.system, start_pose(scenario), 3)
+    _, dq_plain = joint_state(ctl.system, x, dx, q_near=q)
+    meas = [Measurement(0.0, q, v, np.zeros((2, 6))) for v in (dq, dq_plain)]
+    taus = [ctl.step(m, ctl.initial_integral()).tau for m in meas]
+    assert np.abs(taus[0] - taus[1]).max() > 0.1
+
+
+# ---------------------------------------------------------------- the bundled pair and bad input
+
+
+@pytest.mark.slow
+def test_the_panda_pair_tracks_the_bar_and_bounds_the_self_motion(scenario):
+    """The first 1.5 s of ``panda-full-game`` (disturbance, +10 % links, +20 % bar, friction): the bar within
+    5 mm of the task, every joint speed within its URDF velocity limit, the posture within 5° of q_home."""
+    from coopmanip.simulation import simulate
+
+    ex = build_experiment(load_scenario(SCENARIO, ["simulation.duration=1.5"]))
+    traj = simulate(ex.plant, ex.controller, 1.5)
+    assert np.abs(traj.x_o - traj.x_o_des)[:, :3].max() < 5e-3
+    limits = np.concatenate([a.velocity_limit for a in ex.plant.system.arms])
+    assert np.all(np.abs(traj.dq).max(axis=0) < limits)
+    assert np.degrees(np.abs(traj.q - ex.controller.posture.reference).max()) < 5.0
+
+
+@pytest.mark.parametrize("setting, field", [
+    ("posture.stiffness=nan", "posture.stiffness"),
+    ("posture.damping=-1.0", "posture.damping"),
+    ("posture.stiffness=[1.0, 2.0]", "posture.stiffness"),
+    ("posture.reference=[0.0, 1.0]", "posture.reference"),
+])
+def test_a_bad_posture_law_is_one_line_naming_the_field(tmp_path, setting, field):
+    out = tmp_path / "run"
+    code, _, err = cli(["run", SCENARIO, "--out", out, "--no-figures", "-q", "--set", setting])
+    assert code == 2
+    assert field in one_error_line(err)
+    assert not out.exists()
+
+
+def test_a_locked_joint_that_does_not_exist_is_one_line():
+    with pytest.raises(ScenarioError, match=r"system.arms\[0\].locked.panda_joint9: not a joint of the URDF"):
+        load_scenario(SCENARIO, ["system.arms[0].locked={panda_joint9 = 0.0}"])
