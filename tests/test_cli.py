@@ -117,7 +117,7 @@ def test_override_changes_the_run(tmp_path, capsys):
         (["run", "uarm2-full-game", "--set", "task.x_end=[0.6, 0.4, 0]", "--out", "{out}"], "task path at t ="),
         (["run", "uarm2-full-game", "--set", "controller.gamma=0.5", "--out", "{out}"], "R < γ²I"),
         (["run", "uarm2-full-game", "--set", "controler.gamma=3", "--out", "{out}"], "allowed keys"),
-        (["run", "no-such-case", "--out", "{out}"], "bundled scenarios: uarm2-"),
+        (["run", "no-such-case", "--out", "{out}"], "bundled scenarios: panda-full-game, "),
         (["synthesize", "uarm2-full-game", "--set", "controller.gamma=1"], "R < γ²I"),
         (["report", "{out}"], "no such run directory"),
         (["compare", "uarm2-full-game", "{bad}"], "controller.gamm"),

@@ -276,15 +276,22 @@ def test_the_controller_reads_the_self_motion_from_the_encoders(pair, scenario):
 @pytest.mark.slow
 def test_the_panda_pair_tracks_the_bar_and_bounds_the_self_motion(scenario):
     """The first 1.5 s of ``panda-full-game`` (disturbance, +10 % links, +20 % bar, friction): the bar within
-    5 mm of the task, every joint speed within its URDF velocity limit, the posture within 5° of q_home."""
+    5 mm of the task, every joint speed within its URDF velocity limit, and the posture error's self-motion
+    part ``N_i (q_i − q_ref,i)`` within 2° (the rest of the posture error is the motion the task asks for)."""
     from coopmanip.simulation import simulate
 
     ex = build_experiment(load_scenario(SCENARIO, ["simulation.duration=1.5"]))
     traj = simulate(ex.plant, ex.controller, 1.5)
     assert np.abs(traj.x_o - traj.x_o_des)[:, :3].max() < 5e-3
-    limits = np.concatenate([a.velocity_limit for a in ex.plant.system.arms])
+    system = ex.plant.system
+    limits = np.concatenate([a.velocity_limit for a in system.arms])
     assert np.all(np.abs(traj.dq).max(axis=0) < limits)
-    assert np.degrees(np.abs(traj.q - ex.controller.posture.reference).max()) < 5.0
+    q_ref = ex.controller.posture.reference
+    for k in range(0, len(traj.t), 100):
+        for arm, sl in zip(system.arms, system.slices):
+            t = arm.terms(traj.q[k, sl], traj.dq[k, sl], system.gravity)
+            null = weighted_inverse(t.J, t.M).N @ (traj.q[k, sl] - q_ref[sl])
+            assert np.degrees(np.abs(null).max()) < 2.0, (traj.t[k], np.degrees(null))
 
 
 @pytest.mark.parametrize("setting, field", [
@@ -304,3 +311,28 @@ def test_a_bad_posture_law_is_one_line_naming_the_field(tmp_path, setting, field
 def test_a_locked_joint_that_does_not_exist_is_one_line():
     with pytest.raises(ScenarioError, match=r"system.arms\[0\].locked.panda_joint9: not a joint of the URDF"):
         load_scenario(SCENARIO, ["system.arms[0].locked={panda_joint9 = 0.0}"])
+
+
+def test_a_passive_joint_of_a_redundant_arm_gets_zero_torque_and_the_object_its_command():
+    """``panda-under-game`` (arm 1 joint 1 passive): eq. (11) generalised gives zero torque at the passive joint
+    and, in the plant, exactly the commanded ẍ_o, at states with self-motion and with the posture law; the rank
+    condition holds at the task's start (``check_redundant_passive``, which the controller's build calls)."""
+    from coopmanip.forces import check_redundant_passive, redundant_passive_matrix
+
+    sc = load_scenario("panda-under-game")
+    system = nominal_system(sc)
+    assert system.passive[0] and system.n_passive == 1
+    plant = Plant(system)
+    law = PostureLaw(np.full(14, 25.0), np.full(14, 10.0), np.concatenate([a.q_home for a in system.arms]))
+    from coopmanip.plant import PlantState
+
+    for seed in range(3):
+        x, dx, q, dq = random_state(system, start_pose(sc), seed)
+        terms = chain_terms(system, x, dx, q, dq)
+        check_redundant_passive(system, terms)
+        assert np.linalg.matrix_rank(redundant_passive_matrix(system, terms)) == system.n + 1
+        ddx_c = np.random.default_rng(seed).normal(size=6)
+        tau = position_torques(system, terms, ddx_c, law.stiffness * (law.reference - q) - law.damping * dq)
+        assert tau[0] == 0.0
+        acc = plant.outputs(PlantState(0.0, x, dx, q, dq), tau)
+        np.testing.assert_allclose(acc.ddx_o, ddx_c, atol=1e-9 * (1 + np.abs(ddx_c).max()))

@@ -63,13 +63,16 @@ SPATIAL = ("ur5e-full-game", "ur5e-full-hybrid", "ur5e-under-game", "ur5e-under-
 SPATIAL_LPV = ("ur5e-full-lpv", "ur5e-under-lpv")
 #: The actuator-fault cases (SPEC §7): arm 1's joint 1 fails at 2.5 s, detected 20 ms later.
 FAULT = ("uarm2-fault-game", "uarm2-fault-game-noswitch", "uarm2-fault-lpv")
+#: The redundant cases: two seven-joint Pandas (tests/test_redundant.py).
+REDUNDANT = ("panda-full-game", "panda-under-game")
 
 
 def test_every_paper_case_is_bundled_and_listed_with_a_description():
-    assert tuple(bundled_names()) == tuple(sorted(BUNDLED + SPATIAL + SPATIAL_LPV + FAULT))
+    assert tuple(bundled_names()) == tuple(sorted(BUNDLED + SPATIAL + SPATIAL_LPV + FAULT + REDUNDANT))
     infos = {i.name: i.description for i in list_scenarios()}
-    assert set(infos) == set(BUNDLED + SPATIAL + SPATIAL_LPV + FAULT) and all(infos.values())
+    assert set(infos) == set(BUNDLED + SPATIAL + SPATIAL_LPV + FAULT + REDUNDANT) and all(infos.values())
     assert all("fault" in infos[name].lower() for name in FAULT)
+    assert all("redundant" in infos[name].lower() for name in REDUNDANT)
 
 
 @pytest.mark.parametrize("name", FAULT)
