@@ -64,7 +64,8 @@ SPATIAL_LPV = ("ur5e-full-lpv", "ur5e-under-lpv")
 #: The actuator-fault cases (SPEC §7): arm 1's joint 1 fails at 2.5 s, detected 20 ms later.
 FAULT = ("uarm2-fault-game", "uarm2-fault-game-noswitch", "uarm2-fault-lpv")
 #: The redundant cases: two seven-joint Pandas (tests/test_redundant.py).
-REDUNDANT = ("panda-full-game", "panda-under-game")
+REDUNDANT = ("panda-full-game", "panda-full-hybrid", "panda-full-lpv", "panda-under-game", "panda-under-hybrid",
+             "panda-under-lpv")
 
 
 def test_every_paper_case_is_bundled_and_listed_with_a_description():

@@ -97,7 +97,7 @@ def test_every_bundled_scenario_synthesizes_runs_reports_and_compares(tmp_path):
     ended in "unexpected ValueError: rho must have shape (1,), got (3,)": F(0) was sized for the plane)."""
     code, listing, _ = cli(["list"])
     names = [line.split()[0] for line in listing.splitlines()]
-    assert code == 0 and names == bundled_names() and len(names) == 19
+    assert code == 0 and names == bundled_names() and len(names) == 23
     for name in names:
         code, out, err = cli(["synthesize", name, *_sets(_fast(name)), "-q"])
         assert code == 0, (name, err)
