@@ -348,3 +348,28 @@ def test_a_passive_joint_of_a_redundant_arm_gets_zero_torque_and_the_object_its_
         assert tau[0] == 0.0
         acc = plant.outputs(PlantState(0.0, x, dx, q, dq), tau)
         np.testing.assert_allclose(acc.ddx_o, ddx_c, atol=1e-9 * (1 + np.abs(ddx_c).max()))
+
+
+def test_a_run_records_and_draws_the_self_motion(tmp_path):
+    """``coopmanip run panda-full-game``: trajectory.npz has ``posture_error`` (q − the posture reference) and
+    ``dq_null`` (in each arm's null space: ``J_i dq_null,i = 0``, and ``dq − dq_null`` in the row space), and the
+    figures include ``self_motion.png``; ``coopmanip report`` reads the folder back."""
+    from coopmanip.io.results import load_run
+
+    out = tmp_path / "run"
+    code, _, err = cli(["run", SCENARIO, "--out", out, "-q", "--set", "simulation.duration=0.05"])
+    assert code == 0, err
+    saved = load_run(out)
+    a = saved.arrays
+    assert "figures/self_motion.png" in saved.summary["figures"] and (out / "figures" / "self_motion.png").is_file()
+    system = nominal_system(load_scenario(SCENARIO))
+    q_ref = np.concatenate([arm.q_home for arm in system.arms])
+    np.testing.assert_allclose(a["posture_error"], a["q"] - q_ref, atol=1e-12)
+    assert np.abs(a["dq_null"]).max() > 1e-4
+    for k in (10, 50):
+        for arm, sl in zip(system.arms, system.slices):
+            J = arm.tip_jacobian(a["q"][k, sl])
+            np.testing.assert_allclose(J @ a["dq_null"][k, sl], 0.0, atol=1e-12)
+            row = a["dq"][k, sl] - a["dq_null"][k, sl]
+            np.testing.assert_allclose(row, np.linalg.pinv(J) @ (J @ row), atol=1e-12)
+    assert cli(["report", out])[0] == 0

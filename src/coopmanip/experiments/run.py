@@ -109,11 +109,12 @@ class RunResult:
     plant_step: PlantStep | None = None  # the plant's RK4 substeps per control period and their rule
     limits: dict | None = None  # how the run met the URDF's limits (limit_summary)
     chosen_start: dict | None = None  # q_home (deg) chosen for arms that give none (build.chosen_starts)
+    self_motion: dict | None = None  # redundant arms: posture_error and dq_null (model.redundancy.self_motion_arrays)
 
     @property
     def arrays(self) -> dict[str, np.ndarray]:
-        """The trajectory arrays of SPEC §4."""
-        return self.trajectory.arrays()
+        """The trajectory arrays of SPEC §4 (and a redundant system's self-motion arrays)."""
+        return {**self.trajectory.arrays(), **(self.self_motion or {})}
 
 
 def _limited_joints(system: CooperativeSystem):
@@ -219,7 +220,20 @@ def run_experiment(experiment: Experiment, *, progress: Callable[[float], None] 
         versions=software_versions(), elapsed_s=time.perf_counter() - start, engine=experiment.engine,
         fault=fault_summary(sc, arrays), plant_step=experiment.plant_step,
         limits=limit_summary(experiment.truth, arrays), chosen_start=experiment.chosen_start,
+        self_motion=_self_motion(experiment, arrays),
     )
+
+
+def _self_motion(experiment: Experiment, arrays) -> dict | None:
+    """The self-motion arrays of a run of redundant arms (``None`` otherwise); the posture error is taken against
+    the posture law's reference, or the start configuration without one."""
+    if not experiment.truth.redundant:
+        return None
+    from coopmanip.model.redundancy import self_motion_arrays
+
+    posture = experiment.controller.posture
+    q_ref = posture.reference if posture is not None else arrays["q"][0]
+    return self_motion_arrays(experiment.truth, arrays["q"], arrays["dq"], q_ref)
 
 
 def run_scenario(

@@ -52,6 +52,8 @@ __all__ = [
 
 #: File names written by :func:`write_run_figures`, in order.
 FIGURE_NAMES = ("object_pose.png", "tracking_error.png", "joint_torques.png", "squeeze_force.png")
+#: The fifth figure of a run of redundant arms (:func:`self_motion_figure`).
+SELF_MOTION_FIGURE = "self_motion.png"
 
 #: Quantities :func:`comparison_figure` can overlay.
 COMPARISON_QUANTITIES = ("tracking_error", "object_pose", "squeeze_force")
@@ -385,9 +387,36 @@ def squeeze_force_figure(traj: Mapping, path: Path, *, title: str, events=()) ->
         return _save(fig, path)
 
 
+def self_motion_figure(traj: Mapping, path: Path, *, title: str, model: Mapping | None = None, events=()) -> Path:
+    """A redundant system's self-motion, one row per arm: the posture error ``q − q_ref`` (deg, left) and each
+    joint's velocity in the null space of the arm's tip Jacobian (rad/s, right)."""
+    a = _arrays(traj, ("t", "posture_error", "dq_null"), "self_motion")
+    arms = _arm_joints(a["posture_error"].shape[1], _n_arms(traj), model)
+    with _style():
+        fig = _canvas((11.0, 2.8 * len(arms) + 0.6))
+        axes = fig.subplots(len(arms), 2, sharex=True, squeeze=False)
+        for i, (row, (sl, passive)) in enumerate(zip(axes, arms)):
+            for j, col in enumerate(range(sl.start, sl.stop)):
+                tag = " (passive)" if passive[j] else ""
+                row[0].plot(a["t"], np.degrees(a["posture_error"][:, col]), color=f"C{j % 10}",
+                            label=rf"$q_{{{j + 1}}}${tag}")
+                row[1].plot(a["t"], a["dq_null"][:, col], color=f"C{j % 10}")
+            row[0].set_ylabel("posture error (deg)")
+            row[1].set_ylabel("null-space q̇ (rad/s)")
+            row[0].set_title(f"arm {i + 1}: q − q_ref", loc="left")
+            row[1].set_title(f"arm {i + 1}: (I − J⁺J) q̇", loc="left")
+            row[0].legend(loc="upper left", fontsize="small", ncol=2)
+        _mark_events(list(axes.ravel()), events)
+        for column in axes.T:
+            _finish_time_axis(list(column), a["t"])
+        fig.suptitle(f"{title}: self-motion (posture error and the joint velocity in the null space)")
+        return _save(fig, path)
+
+
 def write_run_figures(traj: Mapping, out_dir: Path, *, title: str, model: Mapping | None = None,
                       events=()) -> list[Path]:
-    """Write the four figures of one run (:data:`FIGURE_NAMES`) into ``out_dir``.
+    """Write the four figures of one run (:data:`FIGURE_NAMES`) into ``out_dir``, and a redundant system's
+    :data:`SELF_MOTION_FIGURE` where the run has its self-motion arrays.
 
     ``model`` (model.json's dict) splits the joints per arm and marks passive joints
     in ``joint_torques.png``; without it each arm is assumed to have n_q / m joints.
@@ -404,7 +433,8 @@ def write_run_figures(traj: Mapping, out_dir: Path, *, title: str, model: Mappin
         tracking_error_figure(traj, out_dir / FIGURE_NAMES[1], title=title, events=events),
         joint_torques_figure(traj, out_dir / FIGURE_NAMES[2], title=title, model=model, events=events),
         squeeze_force_figure(traj, out_dir / FIGURE_NAMES[3], title=title, events=events),
-    ]
+    ] + ([self_motion_figure(traj, out_dir / SELF_MOTION_FIGURE, title=title, model=model, events=events)]
+         if "posture_error" in traj else [])
 
 
 # --------------------------------------------------------------------------- several runs

@@ -76,6 +76,9 @@ TRAJECTORY_ARRAYS = ("t", "x_o", "x_o_des", "dx_o", "dx_o_des", "q", "dq", "tau"
                      "h_oS")
 #: Arrays a run directory written before actuator faults were modelled may lack (``tau_applied`` = ``tau``).
 OPTIONAL_ARRAYS = ("tau_applied",)
+#: A run of redundant arms also has (N, n_q) each: ``posture_error`` (q − q_ref, rad) and ``dq_null``
+#: (each arm's joint velocity in the null space of its tip Jacobian, rad/s).
+SELF_MOTION_ARRAYS = ("posture_error", "dq_null")
 
 
 class ResultsError(ValueError):
@@ -314,7 +317,8 @@ def _write_figures(arrays: Mapping, model: Mapping, directory: Path, *, title: s
 def run_figure_inputs(result) -> tuple[dict[str, np.ndarray], dict[str, Any], dict[str, Any]]:
     """``(arrays, model, keywords)`` of a run's figures: what :func:`coopmanip.io.figures.write_run_figures`
     draws (the trajectory.npz arrays, model.json's dict, the title and the fault's events)."""
-    arrays = {k: np.ascontiguousarray(v, dtype=float) for k, v in result.arrays.items() if k in TRAJECTORY_ARRAYS}
+    arrays = {k: np.ascontiguousarray(v, dtype=float) for k, v in result.arrays.items()
+              if k in TRAJECTORY_ARRAYS or k in SELF_MOTION_ARRAYS}
     model = {"plant": model_dict(result.truth), "nominal": model_dict(result.nominal)}
     return arrays, model, {"title": result.scenario.name or "run", "events": fault_events(result.fault)}
 
@@ -408,11 +412,12 @@ def _read_arrays(path: Path) -> dict[str, np.ndarray]:
 def check_arrays(arrays: Mapping[str, np.ndarray], path: Path | str = TRAJECTORY_FILE) -> None:
     """The arrays of trajectory.npz have SPEC §4's names, shapes and types: ``t (N,)`` increasing, ``x_o,
     x_o_des, dx_o, dx_o_des (N, n)`` with n = 3 or 6, ``q, dq, tau, tau_applied (optional), tau_d (N, n_q)``,
-    ``h (N, m, n)``, ``h_oS (N, n m)``, real and finite. :class:`ResultsError` naming the first array that is not."""
+    ``h (N, m, n)``, ``h_oS (N, n m)`` (and, redundant arms, ``posture_error, dq_null (N, n_q)``), real and
+    finite. :class:`ResultsError` naming the first array that is not."""
     missing = [k for k in TRAJECTORY_ARRAYS if k not in arrays and k not in OPTIONAL_ARRAYS]
     if missing:
         raise ResultsError(f"{path}: missing arrays {', '.join(missing)} (SPEC §4)")
-    present = [k for k in TRAJECTORY_ARRAYS if k in arrays]
+    present = [k for k in TRAJECTORY_ARRAYS + SELF_MOTION_ARRAYS if k in arrays]
     for k in present:
         a = arrays[k]
         if a.dtype.kind not in "fiu":
@@ -430,7 +435,7 @@ def check_arrays(arrays: Mapping[str, np.ndarray], path: Path | str = TRAJECTORY
     m = arrays["h"].shape[1] if arrays["h"].ndim == 3 else None
     expected = {"x_o": (N, n), "x_o_des": (N, n), "dx_o": (N, n), "dx_o_des": (N, n), "q": (N, n_q),
                 "dq": (N, n_q), "tau": (N, n_q), "tau_applied": (N, n_q), "tau_d": (N, n_q), "h": (N, m, n),
-                "h_oS": (N, None if None in (m, n) else m * n)}
+                "h_oS": (N, None if None in (m, n) else m * n), "posture_error": (N, n_q), "dq_null": (N, n_q)}
     for k, shape in expected.items():
         if k not in arrays:
             continue

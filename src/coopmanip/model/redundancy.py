@@ -22,7 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["WeightedInverse", "weighted_inverse", "weighted_inverse_dot", "PostureLaw", "posture_acceleration"]
+__all__ = ["WeightedInverse", "weighted_inverse", "weighted_inverse_dot", "PostureLaw", "posture_acceleration",
+           "self_motion_arrays"]
 
 
 @dataclass(frozen=True)
@@ -89,3 +90,19 @@ def posture_acceleration(law: PostureLaw | None, q, dq) -> np.ndarray | None:
     if law is None:
         return None
     return law.stiffness * (law.reference - np.asarray(q, float)) - law.damping * np.asarray(dq, float)
+
+
+def self_motion_arrays(system, q, dq, q_ref) -> dict[str, np.ndarray]:
+    """A run's self-motion (a redundant system's ``trajectory.npz`` and its ``self_motion.png``):
+    ``posture_error`` = ``q − q_ref`` (N, n_q) and ``dq_null`` (N, n_q), each arm's joint velocity in the null
+    space of its tip Jacobian, ``(I − J_i⁺ J_i) q̇_i`` (kinematic: the same for the plant and the nominal model;
+    zero for a non-redundant arm)."""
+    q, dq = np.asarray(q, float), np.asarray(dq, float)
+    null = np.zeros_like(dq)
+    for arm, sl in zip(system.arms, system.slices):
+        if arm.n <= system.n:
+            continue
+        for k in range(q.shape[0]):
+            J = arm.tip_jacobian(q[k, sl])
+            null[k, sl] = dq[k, sl] - np.linalg.pinv(J) @ (J @ dq[k, sl])
+    return {"posture_error": q - np.asarray(q_ref, float), "dq_null": null}
