@@ -223,7 +223,7 @@ def constrained_dynamics(system: CooperativeSystem, x_o, dx_o, q, dq, tau) -> Ac
 
     ``tau`` is the total applied joint torque before friction (commanded + disturbance).
     """
-    terms = chain_terms(system, x_o, dx_o, q, dq)
+    terms = chain_terms(system, x_o, dx_o, q, dq, reduction=False)
     n = system.n
     tau_f = joint_friction(system, dq)
     theta_dot = np.concatenate([dx_o, dq])
@@ -522,7 +522,7 @@ class Plant:
         """``h_o = J_oqᵀ h``: end-effector wrenches ``h`` (m × n) moved to the object's COM at ``state``."""
         if self._chain is not None:
             return self._chain.object_wrenches(state.x_o, h)
-        terms = chain_terms(self.system, state.x_o, state.dx_o, state.q, state.dq)
+        terms = chain_terms(self.system, state.x_o, state.dx_o, state.q, state.dq, reduction=False)
         return terms.J_oq.T @ np.ravel(h)
 
     def _held(self, state: PlantState) -> "_Held":

@@ -165,7 +165,7 @@ class CooperativeController:
         object's COM at the estimated pose ``x_o`` (encoders ``q`` pick the joints' branch)."""
         if self._chain is not None:
             return self._chain.object_wrenches(x_o, h)
-        return object_wrenches(chain_terms(self.system, x_o, np.zeros(self.system.n), q=q), h)
+        return object_wrenches(chain_terms(self.system, x_o, np.zeros(self.system.n), q=q, reduction=False), h)
 
     def initial_integral(self) -> np.ndarray:
         return np.zeros(len(self._controlled))

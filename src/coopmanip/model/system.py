@@ -361,8 +361,8 @@ class ChainTerms:
     J_o: np.ndarray  # (nm, n)   stacked J_oi = G_i W, eq. (1)
     J_oq: np.ndarray  # (nm, nm) block-diag G_i (= J_oi in the plane): h_o = J_oqᵀ h
     J: np.ndarray  # (nm, n_q) block-diag J_i = −J_tip,i
-    B: np.ndarray  # (n+n_q, n) eq. (1)
-    Bdot: np.ndarray  # (n+n_q, n)
+    B: np.ndarray | None  # (n+n_q, n) eq. (1); None: a redundant system's chain_terms(reduction=False)
+    Bdot: np.ndarray | None  # (n+n_q, n)
     M: np.ndarray  # (n+n_q, n+n_q) eq. (4)
     C: np.ndarray
     g: np.ndarray
@@ -384,13 +384,16 @@ def _block_diag(blocks, rows: int, cols: int) -> np.ndarray:
     return out
 
 
-def chain_terms(system: CooperativeSystem, x_o, dx_o, q=None, dq=None, *, dq_near=None) -> ChainTerms:
+def chain_terms(system: CooperativeSystem, x_o, dx_o, q=None, dq=None, *, dq_near=None,
+                reduction: bool = True) -> ChainTerms:
     """Evaluate the constraint Jacobians, ``B``, ``Ḃ`` and the unreduced dynamics (eq. 1, 4).
 
     ``q, q̇`` are computed from the object state if not both given (``q`` then seeds the inverse
     kinematics and ``dq_near`` gives a redundant arm's self-motion, :func:`joint_state`); given, they
     must be consistent with it: the arms hold the object. Each arm is evaluated once
-    (``arm.terms``), the object through its model.
+    (``arm.terms``), the object through its model. ``reduction=False``: a redundant system's ``B``,
+    ``Ḃ``, ``θ̈_bias`` and ``N`` are not formed (``None``; what the plant's constrained dynamics and the
+    wrenches' transport need is the rest).
     """
     x_o = np.asarray(x_o, dtype=float)
     dx_o = np.asarray(dx_o, dtype=float)
@@ -409,7 +412,9 @@ def chain_terms(system: CooperativeSystem, x_o, dx_o, q=None, dq=None, *, dq_nea
     Bdot = np.zeros((n + n_q, n))
     Phi_dot_theta_dot = np.concatenate([dJ @ dx_o - t.Jdot_qdot for dJ, t in zip(gj.J_o_dot, arm_terms)])
     bias = N = None
-    if system.redundant:
+    if system.redundant and not reduction:
+        B = Bdot = None
+    elif system.redundant:
         bias, N = _redundant_rows(system, gj, arm_terms, B, Bdot, Phi_dot_theta_dot)
     else:
         J_tip = np.array([t.J for t in arm_terms])
