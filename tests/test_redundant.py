@@ -373,3 +373,21 @@ def test_a_run_records_and_draws_the_self_motion(tmp_path):
             row = a["dq"][k, sl] - a["dq_null"][k, sl]
             np.testing.assert_allclose(row, np.linalg.pinv(J) @ (J @ row), atol=1e-12)
     assert cli(["report", out])[0] == 0
+
+
+@pytest.mark.slow
+def test_init_writes_a_scenario_for_a_seven_joint_arm_that_runs(tmp_path):
+    """``coopmanip init`` on the bundled Panda URDF (seven joints, no lock): the scenario it writes runs, the bar
+    held within 5 mm over a short run."""
+    from importlib.resources import files
+
+    from coopmanip.io.results import load_run
+
+    urdf = files("coopmanip.robots").joinpath("panda.urdf")
+    path, out = tmp_path / "mine.toml", tmp_path / "run"
+    code, _, err = cli(["init", "--urdf", str(urdf), "--tip", "panda_link8", "--out", path])
+    assert code == 0, err
+    code, _, err = cli(["run", path, "--out", out, "--no-figures", "-q", "--set", "simulation.duration=0.1"])
+    assert code == 0, err
+    a = load_run(out).arrays
+    assert a["q"].shape[1] == 14 and np.abs(a["x_o"] - a["x_o_des"])[:, :3].max() < 5e-3

@@ -448,16 +448,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_campaign_parser(sub)
 
-    p = add("init", "write a working, commented scenario for your own robot (a six-joint URDF)", _cmd_init,
+    p = add("init", "write a working, commented scenario for your own robot (a URDF arm of six or more joints)",
+            _cmd_init,
             "Write a scenario for arms from URDF: bases on a circle facing the object, grasps at its faces, the base "
             "distance and height tried from the arm's reach with the task-path check, q_home by inverse "
             "kinematics, game-theory control sized by error_poles and the effort-scaled disturbance.")
     p.add_argument("--urdf", required=True, metavar="FILE", help="the robot's URDF file")
     p.add_argument("--tip", required=True, metavar="FRAME",
-                   help="the grasp frame (six joints from the root, less those --lock holds)")
+                   help="the grasp frame (six or more joints from the root, less those --lock holds; more than "
+                        "six: a redundant arm, held by the null-space posture law)")
     p.add_argument("--lock", type=_lock, action="append", default=[], metavar="JOINT=DEG",
-                   help="hold a joint of the chain fixed at this angle (deg; m for a prismatic joint), e.g. a "
-                        "seven-joint arm's panda_joint3=0; repeat for several; every arm gets the lock")
+                   help="hold a joint of the chain fixed at this angle (deg; m for a prismatic joint), e.g. "
+                        "panda_joint3=0; repeat for several; every arm gets the lock")
     p.add_argument("--arms", type=int, default=2, metavar="N", help="arms around the object (2 to 4; default 2)")
     p.add_argument("--object", choices=("box", "bar"), default="box", help="the object held (default box)")
     p.add_argument("--out", required=True, metavar="FILE", help="the scenario file to write")

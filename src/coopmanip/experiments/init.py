@@ -1,4 +1,4 @@
-"""``coopmanip init``: a working, commented scenario for the user's own six-joint robot.
+"""``coopmanip init``: a working, commented scenario for the user's own robot (six joints or more).
 
 The arms stand on a circle facing its centre, where they hold the object at face centres (a box,
 or a bar by its ends with two arms), tip z into the object. The circle's radius and the object's
@@ -77,10 +77,10 @@ def _chain(urdf: Path, tip: str, locked: dict[str, float]):
         if str(err).startswith("locked"):
             raise _lock_error(err) from None
         raise ScenarioError(f"--tip: {str(err).splitlines()[0]}") from None
-    if len(joints) != 6:
+    if len(joints) < 6:
         raise ScenarioError(f"--tip: {len(joints)} moving joints from the URDF root to {tip!r} "
-                            f"({', '.join(joints)}); a spatial cooperative system needs six: name a frame six "
-                            f"revolute joints from the root, or hold the extra ones with --lock JOINT=DEG")
+                            f"({', '.join(joints)}); a spatial cooperative system needs at least six: name a frame "
+                            "six or more joints from the root")
     try:
         return UrdfArm(text, tip, tuple(joints), locked=locked), joints
     except UrdfError as err:
