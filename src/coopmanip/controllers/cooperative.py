@@ -241,8 +241,7 @@ class CooperativeController:
         x_d, dx_d, ddx_d = reference
         ddx_c = np.asarray(self.law.acceleration(x_o - x_d, dx_o - dx_d, ddx_d, rc.dyn, dx_o), dtype=float)
         tau = np.empty(len(passive))
-        if not compiled_position_torques(ddx_c, dx_o, rc.dq, rc.B, rc.Bdot_dx, rc.M, rc.C, rc.g, rc.M_o, rc.bias_o,
-                                         rc.W, rc.D, passive, tau):
+        if not compiled_position_torques(ddx_c, dx_o, rc.dq, rc.arms, rc.blocks, passive, tau):
             raise np.linalg.LinAlgError("Singular matrix")
         lam = np.zeros(0)
         sq = self.squeeze

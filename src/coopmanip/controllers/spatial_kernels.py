@@ -27,11 +27,15 @@ _OPTS = dict(cache=True, error_model="numpy")
 
 
 @njit(**_OPTS)
-def position_torques(ddx_c, dx_o, dq, B, Bdot_dx, M, C, g, M_o, bias_o, W, D, passive, tau) -> bool:
-    """Joint torques of eq. (6) / (11) into ``tau`` (zero at the ``passive`` joints, a boolean mask).
+def position_torques(ddx_c, dx_o, dq, arms, red, passive, tau) -> bool:
+    """Joint torques of eq. (6) / (11) into ``tau`` (zero at the ``passive`` joints, a boolean mask), from the
+    arms' ``M``, ``C``, ``g`` (:class:`~coopmanip.model.chain_kernels.ArmBlocks`) and the chain's ``B``, ``Ḃ ẋ_o``,
+    ``M_o``, ``C_o ẋ_o + g_o``, ``W``, ``D`` (:class:`~coopmanip.model.chain_kernels.ReducedBlocks`).
 
     False if ``W`` or the system of eq. (11) is singular.
     """
+    M, C, g = arms.M, arms.C, arms.g
+    B, Bdot_dx, M_o, bias_o, W, D = red.B, red.Bdot_dx, red.M_o, red.bias_o, red.W, red.D
     m = B.shape[0]
     n_q = 6 * m
     # τ_v1 = M_o ẍ_c + C_o ẋ_o + g_o, and the resultant wrench W⁻ᵀ τ_v1 at the COM

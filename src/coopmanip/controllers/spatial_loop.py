@@ -39,6 +39,12 @@ from coopmanip.jit import compile_beside, first_compile
 # cosine), [1] (constant), [1, ρ_1 … ρ_k] (affine)
 from coopmanip.kernels.layout import BASIS_AFFINE, BASIS_CONSTANT, BASIS_PAPER, LAW_COMPUTED_TORQUE, LAW_GAME, LAW_LPV
 from coopmanip.model.chain_kernels import (
+    ArmBlocks,
+    ArmEvaluation,
+    ChainOutputs,
+    JointFriction,
+    ObjectModel,
+    ReducedBlocks,
     cholesky_solve,
     constrained_accelerations,
     grasp_targets,
@@ -324,16 +330,18 @@ def control_step(model, pw, law, w, x_d, dx_d, ddx_d, integral) -> int:
     for a in range(6):
         for b in range(6):
             w.W[a, b] = 0.0
-    if not reduced_chain(x_o, dx_o, model.r_body, model.mass, model.inertia, model.gravity, w.J, w.Jdot, w.tip_acc,
-                         w.M, w.C, w.g, w.B, w.Bdot_dx, w.Mbar, w.Cbar, w.gbar, w.M_o, w.bias_o, w.W, w.D):
+    arms = ArmBlocks(J_tip=w.J, Jdot_tip=w.Jdot, tip_acc=w.tip_acc, M=w.M, C=w.C, g=w.g)
+    red = ReducedBlocks(B=w.B, Bdot_dx=w.Bdot_dx, Mbar=w.Mbar, Cbar=w.Cbar, gbar=w.gbar, M_o=w.M_o, bias_o=w.bias_o,
+                        W=w.W, D=w.D)
+    obj = ObjectModel(r_body=model.r_body, mass=model.mass, inertia=model.inertia, gravity=model.gravity)
+    if not reduced_chain(x_o, dx_o, obj, arms, red):
         return STOP_CONTROLLER
     e, de, ddx_c = np.empty(6), np.empty(6), np.empty(6)
     for a in range(6):
         e[a], de[a] = x_o[a] - x_d[a], dx_o[a] - dx_d[a]
     if not law_acceleration(law, e, de, ddx_d, w.Mbar, w.Cbar, ddx_c):
         return STOP_CONTROLLER
-    if not position_torques(ddx_c, dx_o, w.dq, w.B, w.Bdot_dx, w.M, w.C, w.g, w.M_o, w.bias_o, w.W, w.D,
-                            law.passive, tau):
+    if not position_torques(ddx_c, dx_o, w.dq, arms, red, law.passive, tau):
         return STOP_CONTROLLER
     n_q = 6 * m
     if law.squeeze_on:
@@ -414,10 +422,11 @@ def _wrenches(pm, pw, x, v, dq, J, tau, h) -> bool:
     (:meth:`coopmanip.plant.Plant.outputs`), the arms' terms there in ``pw`` (``arm_evaluation``, once per
     state: both torques of a control instant share them, as the plant's held evaluation does). False if a
     matrix is singular."""
-    ddx = np.empty(6)
-    return constrained_accelerations(x, v, dq, J, pw.M, pw.bias, pw.tip_acc, tau, pm.viscous, pm.coulomb,
-                                     pm.coulomb_velocity, pm.mass, pm.inertia, pm.r_body, pm.gravity, ddx, pw.ddq, h,
-                                     pw.tau_f, pw.B, pw.c)
+    arms = ArmEvaluation(J_tip=J, M=pw.M, bias=pw.bias, tip_acc=pw.tip_acc)
+    friction = JointFriction(viscous=pm.viscous, coulomb=pm.coulomb, coulomb_velocity=pm.coulomb_velocity)
+    obj = ObjectModel(r_body=pm.r_body, mass=pm.mass, inertia=pm.inertia, gravity=pm.gravity)
+    out = ChainOutputs(ddx_o=np.empty(6), ddq=pw.ddq, h=h, tau_f=pw.tau_f, B=pw.B, c=pw.c)
+    return constrained_accelerations(x, v, dq, arms, tau, friction, obj, out)
 
 
 @njit(**_OPTS)

@@ -42,6 +42,9 @@ from coopmanip.kernels.layout import (
     STATUS_OK,
     STATUS_SPEED,
     STATUS_UNREACHABLE,
+    FaultArrays,
+    FaultRecovery,
+    IndexArrays,
     Recording,
     SensorArrays,
 )
@@ -237,6 +240,20 @@ class LoopWork(NamedTuple):
     alive: np.ndarray  # (L,) bool
 
 
+class Outputs(NamedTuple):
+    """What the closed loop reports (build by keyword)."""
+
+    indexes: IndexArrays  # each lane's indexes and status
+    recording: Recording  # the trajectories (no rows: not recorded)
+
+
+class FaultResponse(NamedTuple):
+    """Each lane's actuator fault and the law that takes over when it is detected (build by keyword)."""
+
+    faults: FaultArrays
+    recovery: FaultRecovery
+
+
 class Work(NamedTuple):
     """Everything the closed loop writes besides its outputs (allocated by :func:`run_lanes`)."""
 
@@ -272,7 +289,8 @@ def run_lanes(St, Sn, ctrl, D, shared, sensors, hz, nv, out, rec, faults, recove
     Sw = SensorWork(q_prev=np.zeros((nq, L)), dq_f=np.zeros((nq, L)), h_f=np.zeros((nq, L)), hs=np.zeros((4, L)))
     work = Work(chain=chain_work(m, L), control=control_work(m, L, ctrl),
                 control_after=control_work(m, L, recovery.after), loop=T, sensors=Sw)
-    args = (St, Sn, ctrl, D, shared, sensors, hz, nv, out, rec, faults, recovery, work)
+    args = (St, Sn, ctrl, D, shared, sensors, hz, nv, Outputs(indexes=out, recording=rec),
+            FaultResponse(faults=faults, recovery=recovery), work)
     if first_compile(_closed_loop, args):
         # the controller is half the loop's compile: compile it on the second core meanwhile (the
         # argument lists of the two calls in _digital_controller; another list only costs time)
@@ -326,14 +344,17 @@ def _digital_controller(Sn, ctrl, recovery, F, K, Kb, T, t, k):
 
 
 @lane_kernel
-def _closed_loop(St, Sn, ctrl, D, shared, sensors, hz, nv, out, rec, F, recovery, work):
-    """The body of :func:`run_lanes` on preallocated ``work``.
+def _closed_loop(St, Sn, ctrl, D, shared, sensors, hz, nv, outputs, response, work):
+    """The body of :func:`run_lanes` on preallocated ``work``, into ``outputs`` (:class:`Outputs`), each lane's
+    fault and recovery law in ``response`` (:class:`FaultResponse`).
 
     Compiled without the runtime's reference counting (it allocates nothing): every array
     it touches is owned by the caller, and the inlined helpers' tuple arguments would
     otherwise cost two atomic operations per array per call.
     """
     W, K, Kb, T, Sw = work.chain, work.control, work.control_after, work.loop, work.sensors
+    out, rec = outputs.indexes, outputs.recording
+    F, recovery = response.faults, response.recovery
     m, L = St.base.shape[0], St.base.shape[2]
     nq = 3 * m
     nc = ctrl.controlled.shape[0] if ctrl.squeeze_on else 0

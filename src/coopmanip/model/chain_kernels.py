@@ -27,6 +27,8 @@ rigid-body kernels (:mod:`coopmanip.model.chain_step`) or from Pinocchio.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
@@ -52,9 +54,122 @@ __all__ = [
     "rk4_stage",
     "object_from_tip",
     "object_wrenches",
+    "ObjectModel",
+    "ArmBlocks",
+    "ReducedBlocks",
+    "ArmEvaluation",
+    "JointFriction",
+    "ChainOutputs",
+    "NewtonSettings",
+    "NewtonIterate",
+    "StageBase",
+    "GraspFrames",
 ]
 
 _OPTS = dict(cache=True, error_model="numpy")
+
+
+class ObjectModel(NamedTuple):
+    """The held object as the chain kernels read it (build by keyword)."""
+
+    r_body: np.ndarray  # (m, 3) grasp points, object frame
+    mass: float
+    inertia: np.ndarray  # (3, 3) about the COM, object axes
+    gravity: np.ndarray  # (3,) world
+
+
+class ArmBlocks(NamedTuple):
+    """Each arm's terms as the controller's kernels read them (stacked, arm 1 first; build by keyword)."""
+
+    J_tip: np.ndarray  # (m, 6, 6) tip Jacobians
+    Jdot_tip: np.ndarray  # (m, 6, 6)
+    tip_acc: np.ndarray  # (m, 6) J̇_tip q̇
+    M: np.ndarray  # (m, 6, 6)
+    C: np.ndarray  # (m, 6, 6) Christoffel
+    g: np.ndarray  # (m, 6)
+
+
+class ReducedBlocks(NamedTuple):
+    """What :func:`reduced_chain` writes (build by keyword): eq. (1)'s blocks, eq. (7), the object's terms and
+    eq. (13)'s ``D`` blocks."""
+
+    B: np.ndarray  # (m, 6, 6) B_i = J_tip,i⁻¹ J_oi
+    Bdot_dx: np.ndarray  # (m, 6) Ḃ_i ẋ_o
+    Mbar: np.ndarray  # (6, 6)
+    Cbar: np.ndarray  # (6, 6)
+    gbar: np.ndarray  # (6,)
+    M_o: np.ndarray  # (6, 6)
+    bias_o: np.ndarray  # (6,) C_o ẋ_o + g_o
+    W: np.ndarray  # (6, 6), zero on entry
+    D: np.ndarray  # (m, 6, 6) G_i⁻¹ J_tip,i
+
+
+class ArmEvaluation(NamedTuple):
+    """Each arm's terms as the plant's constrained dynamics reads them (stacked arrays, or tuples of per-arm
+    views; build by keyword)."""
+
+    J_tip: np.ndarray  # (m, 6, 6)
+    M: np.ndarray  # (m, 6, 6)
+    bias: np.ndarray  # (m, 6) C_i q̇_i + g_i
+    tip_acc: np.ndarray  # (m, 6) J̇_tip,i q̇_i
+
+
+class JointFriction(NamedTuple):
+    """``−(viscous·q̇ + coulomb·tanh(q̇ / coulomb_velocity[i]))`` per joint (build by keyword)."""
+
+    viscous: np.ndarray  # (6m,)
+    coulomb: np.ndarray  # (6m,)
+    coulomb_velocity: np.ndarray  # (m,) one per arm
+
+
+class ChainOutputs(NamedTuple):
+    """What :func:`constrained_accelerations` writes (build by keyword)."""
+
+    ddx_o: np.ndarray  # (6,)
+    ddq: np.ndarray  # (6m,)
+    h: np.ndarray  # (m, 6) wrench of end-effector i on the object at its grasp point, world axes
+    tau_f: np.ndarray  # (6m,) friction
+    B: np.ndarray  # (m, 6, 6) q̈_i = B_i ẍ_o + c_i
+    c: np.ndarray  # (m, 6)
+
+
+class NewtonSettings(NamedTuple):
+    """The inverse kinematics' step limit and tolerances (:mod:`coopmanip.model.interface`; build by keyword)."""
+
+    max_step: float  # rad
+    tolerance: float
+    round_off: float
+    min_sigma: np.ndarray  # (m,) per arm; 0: no singularity test
+
+
+class NewtonIterate(NamedTuple):
+    """The lockstep Newton iteration's state per arm (:func:`newton_advance`; build by keyword)."""
+
+    cand: np.ndarray  # (m, 6) the point evaluated next
+    q: np.ndarray  # (m, 6) the accepted point
+    J: np.ndarray  # (m, 6, 6) its Jacobian
+    err: np.ndarray  # (m,) its max |e|
+    phase: np.ndarray  # (m,) IK_FIRST, IK_TRIAL, IK_DONE
+    low: np.ndarray  # (m,) bool: the smallest singular value may be below min_sigma
+
+
+class StageBase(NamedTuple):
+    """The base point an RK4 stage's joints are predicted from (:func:`rk4_stage`; build by keyword)."""
+
+    x: np.ndarray  # (6,) its object pose
+    q: np.ndarray  # (6m,) its joints
+    B: np.ndarray  # (m, 6, 6) q̇ = B ẋ_o there
+    c: np.ndarray  # (m, 6) q̈ = B ẍ_o + c there
+    s: float  # the weight of c in the prediction
+
+
+class GraspFrames(NamedTuple):
+    """The grasp frames in the object frame (build by keyword)."""
+
+    r_body: np.ndarray  # (m, 3) positions
+    R_grasp: np.ndarray  # (m, 3, 3) rotations
+
+
 #: The small helpers are inlined into the kernels that call them (numba-level), so that the
 #: compiler sees their fixed sizes: it halves the cost of a 6 × 6 factorisation and its solves.
 _INLINE = dict(cache=True, error_model="numpy", inline="always")
@@ -326,9 +441,10 @@ IK_FIRST, IK_TRIAL, IK_DONE = 0, 1, 2
 
 
 @njit(**_OPTS)
-def newton_advance(R_t, p_t, R, p, J_c, cand, q, J, err, phase, max_step, tolerance, round_off, last,
-                   min_sigma, low) -> int:
-    """Advance the Newton inverse kinematics of several arms by one evaluation each (in lockstep).
+def newton_advance(R_t, p_t, R, p, J_c, it, settings, last) -> int:
+    """Advance the Newton inverse kinematics of several arms by one evaluation each (in lockstep); ``it`` the
+    iteration's state (:class:`NewtonIterate`: ``cand, q, J, err, phase, low``), ``settings`` its limits
+    (:class:`NewtonSettings`: ``max_step, tolerance, round_off, min_sigma``).
 
     Arm i, unless ``phase[i]`` is ``IK_DONE``, has been evaluated at ``cand[i]``: its tip pose is
     ``(R[i], p[i])`` (views of Pinocchio's data) and its Jacobian ``J_c[i]``. The decisions are
@@ -343,6 +459,8 @@ def newton_advance(R_t, p_t, R, p, J_c, cand, q, J, err, phase, max_step, tolera
     singular value of ``J[i]`` may be below ``min_sigma[i]`` (:func:`sigma_below`; ``False`` where
     ``min_sigma[i]`` is 0).
     """
+    cand, q, J, err, phase, low = it
+    max_step, tolerance, round_off, min_sigma = settings
     m = R_t.shape[0]
     e = np.empty(6)
     status = 1
@@ -441,19 +559,22 @@ def joint_velocities(x_o, dx_o, r_body, J_tip, dq) -> bool:
 
 
 @njit(**_OPTS)
-def constrained_accelerations(x_o, dx_o, dq, J_tip, M, bias, tip_acc, tau, viscous, coulomb, coulomb_velocity,
-                              mass, inertia, r_body, gravity, ddx_o, ddq, h, tau_f, B, c) -> bool:
+def constrained_accelerations(x_o, dx_o, dq, arms, tau, friction, obj, out) -> bool:
     """The plant's constrained dynamics at one state (module docstring); False if a matrix is singular.
 
-    Inputs per arm i (stacked, arm 1 first): ``J_tip[i]`` (6 × 6), ``M[i]``, ``bias[i] = C_i q̇_i + g_i``,
-    ``tip_acc[i] = J̇_tip,i q̇_i`` (Pinocchio); ``tau`` the applied joint torques before friction
-    (commanded + disturbance), friction ``−(viscous·q̇ + coulomb·tanh(q̇ / coulomb_velocity[i]))``.
-    The object: ``mass``, ``inertia`` (3 × 3 about the COM, object axes), grasp points ``r_body``
-    (m × 3, object frame), world ``gravity``. Outputs: ``ddx_o``, ``ddq``, ``h`` (m × 6, wrench of
+    Inputs per arm i (:class:`ArmEvaluation`, stacked, arm 1 first): ``J_tip[i]`` (6 × 6), ``M[i]``,
+    ``bias[i] = C_i q̇_i + g_i``, ``tip_acc[i] = J̇_tip,i q̇_i``; ``tau`` the applied joint torques before
+    friction (commanded + disturbance), ``friction`` (:class:`JointFriction`). The object (:class:`ObjectModel`):
+    ``mass``, ``inertia`` (3 × 3 about the COM, object axes), grasp points ``r_body`` (m × 3, object frame),
+    world ``gravity``. Outputs (:class:`ChainOutputs`): ``ddx_o``, ``ddq``, ``h`` (m × 6, wrench of
     end-effector i on the object at its grasp point, world axes), ``tau_f``, and ``B[i]``, ``c[i]``
     (``q̈_i = B_i ẍ_o + c_i``). ``M`` and ``bias`` are stacked arrays or tuples of per-arm arrays
     (views of each arm's Pinocchio data).
     """
+    J_tip, M, bias, tip_acc = arms
+    viscous, coulomb, coulomb_velocity = friction
+    r_body, mass, inertia, gravity = obj
+    ddx_o, ddq, h, tau_f, B, c = out
     m = r_body.shape[0]
     R, E, Ed, w = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty(3)
     _object_frame(x_o, dx_o, R, E, Ed, w)
@@ -578,7 +699,7 @@ def constrained_accelerations(x_o, dx_o, dq, J_tip, M, bias, tip_acc, tau, visco
 
 
 @njit(**_OPTS)
-def rk4_stage(k, h, rk, x_b, q_b, B_b, c_b, s_b, r_body, R_grasp, cand, R_t, p_t) -> bool:
+def rk4_stage(k, h, rk, base, grasps, cand, R_t, p_t) -> bool:
     """The object state of RK4 stage ``k`` (2, 3, 4; 5: the step's end) and the inverse kinematics' start.
 
     ``rk`` rows: ``x, v`` at the step's start, ``a1 … a4`` (the stages' ``ẍ_o``), then the stage's
@@ -587,10 +708,12 @@ def rk4_stage(k, h, rk, x_b, q_b, B_b, c_b, s_b, r_body, R_grasp, cand, R_t, p_t
     v3 = v + h/2 a2``; ``x4 = x + h v3, v4 = v + h a3``; the end ``x + h/6 (v + 2 v2 + 2 v3 + v4)``,
     ``v + h/6 (a1 + 2 a2 + 2 a3 + a4)`` (the expressions of :meth:`coopmanip.plant.Plant.step`,
     in the same order). The seed ``cand`` of the inverse kinematics is the prediction
-    ``q_b + B_b (x_k − x_b) + s_b c_b`` from a base point ``x_b`` whose joints ``q_b`` and
-    ``B_b`` (``q̇ = B ẋ_o``), ``c_b`` (``q̈ = B ẍ_o + c``) are known; ``R_t``, ``p_t`` are the grasp
-    targets at ``x_k``. Returns whether ``x_k`` and ``v_k`` are finite.
+    ``q_b + B_b (x_k − x_b) + s_b c_b`` from a base point ``base`` (:class:`StageBase`: ``x_b``, whose joints
+    ``q_b`` and ``B_b`` (``q̇ = B ẋ_o``), ``c_b`` (``q̈ = B ẍ_o + c``) are known); ``R_t``, ``p_t`` are the grasp
+    targets at ``x_k`` (``grasps``: :class:`GraspFrames`). Returns whether ``x_k`` and ``v_k`` are finite.
     """
+    x_b, q_b, B_b, c_b, s_b = base
+    r_body, R_grasp = grasps
     x, v, a1, a2, a3, a4, xk, vk = rk[0], rk[1], rk[2], rk[3], rk[4], rk[5], rk[6], rk[7]
     finite = True
     for j in range(6):
@@ -691,9 +814,10 @@ def object_wrenches(x_o, r_body, h, h_o) -> None:
 
 
 @njit(**_OPTS)
-def reduced_chain(x_o, dx_o, r_body, mass, inertia, gravity, J_tip, Jdot_tip, tip_acc, M_arm, C_arm, g_arm,
-                  B, Bdot_dx, Mbar, Cbar, gbar, M_o, bias_o, W, D) -> bool:
-    """The reduced model (eq. 7) and what the controller's torques need, without the full matrices.
+def reduced_chain(x_o, dx_o, obj, arms, out) -> bool:
+    """The reduced model (eq. 7) and what the controller's torques need, without the full matrices, of the
+    object ``obj`` (:class:`ObjectModel`) held by ``arms`` (:class:`ArmBlocks`) into ``out``
+    (:class:`ReducedBlocks`).
 
     With ``J_oi = G_i W = [[I, −[r_i]× E], [0, E]]``, ``J̇_oi = [[0, −[ω × r_i]× E − [r_i]× Ė], [0, Ė]]``
     (:meth:`coopmanip.model.objects.SpatialObject.grasp_jacobians`), ``B_i = J_tip,i⁻¹ J_oi`` and
@@ -705,6 +829,9 @@ def reduced_chain(x_o, dx_o, r_body, mass, inertia, gravity, J_tip, Jdot_tip, ti
     eq. 13, :func:`coopmanip.forces.squeeze_matrix`; ``G_i⁻¹ = [[I, [r_i]×], [0, I]]``). ``W`` zero on entry.
     False if a tip Jacobian is singular.
     """
+    r_body, mass, inertia, gravity = obj
+    J_tip, Jdot_tip, tip_acc, M_arm, C_arm, g_arm = arms
+    B, Bdot_dx, Mbar, Cbar, gbar, M_o, bias_o, W, D = out
     m = r_body.shape[0]
     R, E, Ed, w = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty(3)
     _object_frame(x_o, dx_o, R, E, Ed, w)

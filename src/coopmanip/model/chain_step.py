@@ -31,6 +31,14 @@ from coopmanip.model.rigid_body import arm_terms, chain_work, controller_terms, 
 from coopmanip.model.chain_kernels import (
     IK_DONE,
     IK_FIRST,
+    ArmEvaluation,
+    ChainOutputs,
+    GraspFrames,
+    JointFriction,
+    NewtonIterate,
+    NewtonSettings,
+    ObjectModel,
+    StageBase,
     constrained_accelerations,
     joint_velocities,
     newton_advance,
@@ -174,9 +182,10 @@ def _solve_tips(model, work) -> int:
                     work.p_c[i, a] = arm.tip_p[a]
                     for b in range(3):
                         work.R_c[i, a, b] = arm.tip_R[a, b]
-        status = newton_advance(work.R_t, work.p_t, work.R_c, work.p_c, work.J_c, work.cand, work.q_ik, work.J_ik,
-                                work.err, work.phase, IK_MAX_STEP, IK_TOLERANCE, IK_ROUND_OFF,
-                                k == IK_MAX_ITERATIONS, model.min_sigma, work.low)
+        it = NewtonIterate(cand=work.cand, q=work.q_ik, J=work.J_ik, err=work.err, phase=work.phase, low=work.low)
+        settings = NewtonSettings(max_step=IK_MAX_STEP, tolerance=IK_TOLERANCE, round_off=IK_ROUND_OFF,
+                                  min_sigma=model.min_sigma)
+        status = newton_advance(work.R_t, work.p_t, work.R_c, work.p_c, work.J_c, it, settings, k == IK_MAX_ITERATIONS)
         if status > 0:
             return PERIOD_OK if status == 1 else PERIOD_UNREACHED
         if status < 0:
@@ -201,11 +210,13 @@ def solve_tips(model, work, R_t, p_t, q_seed) -> int:
 
 
 @njit(**_OPTS)
-def _stage_joints(model, work, k, h, x_b, q_b, B_b, c_b, s_b, q_out, dq_out, J_out) -> int:
-    """Stage ``k``'s state into ``work.rk`` and its joints, ``q̇`` and tip Jacobians into the outputs
-    (:meth:`~coopmanip.model.spatial_chain.SpatialChain.stage_joints`)."""
+def _stage_joints(model, work, k, h, base, q_out, dq_out, J_out) -> int:
+    """Stage ``k``'s state into ``work.rk`` and its joints, ``q̇`` and tip Jacobians into the outputs, predicted
+    from ``base`` (:class:`~coopmanip.model.chain_kernels.StageBase`;
+    :meth:`~coopmanip.model.spatial_chain.SpatialChain.stage_joints`)."""
     rk, m = work.rk, work.cand.shape[0]
-    if not rk4_stage(k, h, rk, x_b, q_b, B_b, c_b, s_b, model.r_body, model.R_grasp, work.cand, work.R_t, work.p_t):
+    grasps = GraspFrames(r_body=model.r_body, R_grasp=model.R_grasp)
+    if not rk4_stage(k, h, rk, base, grasps, work.cand, work.R_t, work.p_t):
         return PERIOD_NOT_FINITE
     if not abs(rk[6, 4]) <= model.pitch_limit:
         return PERIOD_PITCH
@@ -227,9 +238,11 @@ def _stage_rate(model, work, x, v, q, dq, J, tau, ddx_o, B, c) -> bool:
     """``ẍ_o`` into ``ddx_o`` and ``B``, ``c`` at the point ``(x, v, q, q̇)`` with tip Jacobians ``J`` under the
     applied torque ``tau``: the arms' terms, then the constrained dynamics. False if a matrix is singular."""
     arm_evaluation(model, work.arms, q, dq, work.M, work.bias, work.g, work.J_terms, work.tip_acc)
-    return constrained_accelerations(x, v, dq, J, work.M, work.bias, work.tip_acc, tau, model.viscous, model.coulomb,
-                                     model.coulomb_velocity, model.mass, model.inertia, model.r_body, model.gravity,
-                                     ddx_o, work.ddq, work.h, work.tau_f, B, c)
+    arms = ArmEvaluation(J_tip=J, M=work.M, bias=work.bias, tip_acc=work.tip_acc)
+    friction = JointFriction(viscous=model.viscous, coulomb=model.coulomb, coulomb_velocity=model.coulomb_velocity)
+    obj = ObjectModel(r_body=model.r_body, mass=model.mass, inertia=model.inertia, gravity=model.gravity)
+    out = ChainOutputs(ddx_o=ddx_o, ddq=work.ddq, h=work.h, tau_f=work.tau_f, B=B, c=c)
+    return constrained_accelerations(x, v, dq, arms, tau, friction, obj, out)
 
 
 @njit(**_OPTS)
@@ -258,29 +271,29 @@ def plant_period(model, work, x_o, dx_o, tau, h, known_jacobians) -> int:
             work.x_b[a] = rk[0, a]
         # stage 2 from the substep's start, 3 from 2, 4 from 3, the end from 4 (Plant._step_spatial_reference);
         # the stage as np.int64, not a literal: one compiled _stage_joints for the four, not one each (≈ 18 s)
-        status = _stage_joints(model, work, np.int64(2), h, work.x_b, work.q, work.B1, work.c1, hh, work.q_s,
-                               work.dq_s, work.J)
+        status = _stage_joints(model, work, np.int64(2), h, StageBase(x=work.x_b, q=work.q, B=work.B1, c=work.c1, s=hh),
+                               work.q_s, work.dq_s, work.J)
         if status != PERIOD_OK:
             return status
         if not _stage_rate(model, work, rk[6], rk[7], work.q_s, work.dq_s, work.J, tau[2 * k + 1], rk[3], work.B,
                            work.c):
             return PERIOD_SINGULAR
-        status = _stage_joints(model, work, np.int64(3), h, rk[8], work.q_s, work.B,
-                               work.c1, 0.0, work.q_s, work.dq_s, work.J)
+        status = _stage_joints(model, work, np.int64(3), h, StageBase(x=rk[8], q=work.q_s, B=work.B, c=work.c1, s=0.0),
+                               work.q_s, work.dq_s, work.J)
         if status != PERIOD_OK:
             return status
         if not _stage_rate(model, work, rk[6], rk[7], work.q_s, work.dq_s, work.J, tau[2 * k + 1], rk[4], work.B,
                            work.c):
             return PERIOD_SINGULAR
-        status = _stage_joints(model, work, np.int64(4), h, rk[9], work.q_s, work.B,
-                               work.c, hh, work.q_s, work.dq_s, work.J)
+        status = _stage_joints(model, work, np.int64(4), h, StageBase(x=rk[9], q=work.q_s, B=work.B, c=work.c, s=hh),
+                               work.q_s, work.dq_s, work.J)
         if status != PERIOD_OK:
             return status
         if not _stage_rate(model, work, rk[6], rk[7], work.q_s, work.dq_s, work.J, tau[2 * k + 2], rk[5], work.B,
                            work.c):
             return PERIOD_SINGULAR
-        status = _stage_joints(model, work, np.int64(5), h, rk[10], work.q_s, work.B,
-                               work.c1, 0.0, work.q, work.dq, work.J)
+        status = _stage_joints(model, work, np.int64(5), h, StageBase(x=rk[10], q=work.q_s, B=work.B, c=work.c1, s=0.0),
+                               work.q, work.dq, work.J)
         if status != PERIOD_OK:
             return status
         for a in range(6):

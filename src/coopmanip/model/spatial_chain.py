@@ -37,6 +37,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from coopmanip.model.chain_kernels import (
+    ArmBlocks,
+    ArmEvaluation,
+    ChainOutputs,
+    GraspFrames,
+    JointFriction,
+    ObjectModel,
+    ReducedBlocks,
+    StageBase,
     constrained_accelerations,
     gather_dynamics,
     grasp_targets,
@@ -100,6 +108,8 @@ class ReducedChain:
     W: np.ndarray  # (6, 6)
     D: np.ndarray  # (m, 6, 6)  G_i⁻¹ J_tip,i: the blocks of D = J_oq⁻¹ J_tip (eq. 13)
     dyn: ReducedDynamics  # M̄, C̄, ḡ (eq. 7)
+    arms: ArmBlocks  # the arrays above as the compiled torques read them
+    blocks: ReducedBlocks
 
 
 @dataclass(frozen=True)
@@ -131,9 +141,13 @@ class SpatialChain:
         self._Rg = np.ascontiguousarray(obj.grasp_rotations)
         self._mass = float(obj.mass)
         self._inertia = np.ascontiguousarray(obj.inertia_tensor)
+        self._object = ObjectModel(r_body=self._r, mass=self._mass, inertia=self._inertia, gravity=self._gravity)
+        self._grasps = GraspFrames(r_body=self._r, R_grasp=self._Rg)
         self._viscous = np.array([v for a in self.arms for v in a.viscous], dtype=float)
         self._coulomb = np.array([c for a in self.arms for c in a.coulomb], dtype=float)
         self._coulomb_velocity = np.array([a.coulomb_velocity for a in self.arms], dtype=float)
+        self._friction = JointFriction(viscous=self._viscous, coulomb=self._coulomb,
+                                       coulomb_velocity=self._coulomb_velocity)
         self._pitch_limit = pitch_limit(PITCH_MARGIN)
         self._solve = TipSolver(self.arms)
         self._home = np.array([v for a in self.arms for v in a.q_home], dtype=float)
@@ -226,7 +240,8 @@ class SpatialChain:
         from the prediction ``q_b + B_b (x_k − x_b) + s_b c_b`` (:func:`~coopmanip.model.chain_kernels.rk4_stage`);
         ``None`` if the state is not finite."""
         cand = self._cand
-        if not rk4_stage(k, h, rk, x_b, q_b, B_b, c_b, s_b, self._r, self._Rg, cand, self._R_t, self._p_t):
+        base = StageBase(x=x_b, q=q_b, B=B_b, c=c_b, s=float(s_b))
+        if not rk4_stage(k, h, rk, base, self._grasps, cand, self._R_t, self._p_t):
             return None
         x_k = rk[6]
         if not abs(x_k[4]) <= self._pitch_limit:
@@ -253,9 +268,9 @@ class SpatialChain:
         for i, dynamics in enumerate(self._dynamics):
             tip_acc[i] = dynamics(q_k[6 * i: 6 * i + 6], dq_k[6 * i: 6 * i + 6])
         s = self._scratch
-        if not constrained_accelerations(rk[6], rk[7], dq_k, J_tip, self._M_views, self._nle_views, tip_acc, tau,
-                                         self._viscous, self._coulomb, self._coulomb_velocity, self._mass,
-                                         self._inertia, self._r, self._gravity, rk[k + 1], *s):
+        arms = ArmEvaluation(J_tip=J_tip, M=self._M_views, bias=self._nle_views, tip_acc=tip_acc)
+        out = ChainOutputs(ddx_o=rk[k + 1], ddq=s[0], h=s[1], tau_f=s[2], B=s[3], c=s[4])
+        if not constrained_accelerations(rk[6], rk[7], dq_k, arms, tau, self._friction, self._object, out):
             raise np.linalg.LinAlgError("Singular matrix")
         return q_k, s[3], s[4]
 
@@ -283,14 +298,14 @@ class SpatialChain:
         M_arm, C_arm, g_arm, J_q, Jdot, tip_acc = (np.empty((m, 6, 6)), np.empty((m, 6, 6)), np.empty((m, 6)),
                                                   np.empty((m, 6, 6)), np.empty((m, 6, 6)), np.empty((m, 6)))
         arm_controller_terms(self._model, self._work.arms, q, dq, M_arm, C_arm, g_arm, J_q, Jdot, tip_acc)
-        B, Bdot_dx, D = np.empty((m, 6, 6)), np.empty((m, 6)), np.empty((m, 6, 6))
-        Mbar, Cbar, gbar, M_o, bias_o, W = (np.empty((6, 6)), np.empty((6, 6)), np.empty(6), np.empty((6, 6)),
-                                            np.empty(6), np.zeros((6, 6)))
-        if not reduced_chain(x_o, dx_o, self._r, self._mass, self._inertia, self._gravity, J_tip, Jdot, tip_acc,
-                             M_arm, C_arm, g_arm, B, Bdot_dx, Mbar, Cbar, gbar, M_o, bias_o, W, D):
+        red = ReducedBlocks(B=np.empty((m, 6, 6)), Bdot_dx=np.empty((m, 6)), Mbar=np.empty((6, 6)),
+                            Cbar=np.empty((6, 6)), gbar=np.empty(6), M_o=np.empty((6, 6)), bias_o=np.empty(6),
+                            W=np.zeros((6, 6)), D=np.empty((m, 6, 6)))
+        arms = ArmBlocks(J_tip=J_tip, Jdot_tip=Jdot, tip_acc=tip_acc, M=M_arm, C=C_arm, g=g_arm)
+        if not reduced_chain(x_o, dx_o, self._object, arms, red):
             raise np.linalg.LinAlgError("Singular matrix")
-        return ReducedChain(x_o, dx_o, q, dq, B, Bdot_dx, M_arm, C_arm, g_arm, M_o, bias_o, W, D,
-                            ReducedDynamics(Mbar, Cbar, gbar))
+        return ReducedChain(x_o, dx_o, q, dq, red.B, red.Bdot_dx, M_arm, C_arm, g_arm, red.M_o, red.bias_o, red.W,
+                            red.D, ReducedDynamics(red.Mbar, red.Cbar, red.gbar), arms, red)
 
     def object_wrenches(self, x_o, h) -> np.ndarray:
         """``h_o = J_oqᵀ h`` (:func:`coopmanip.forces.object_wrenches`): the wrenches ``h`` (m × 6) at the COM."""
@@ -305,10 +320,10 @@ class SpatialChain:
         B, c = np.empty((m, 6, 6)), np.empty((m, 6))
         if not abs(ev.x_o[4]) <= self._pitch_limit:
             check_pitch_margin(ev.x_o)
-        ok = constrained_accelerations(ev.x_o, ev.dx_o, ev.dq, ev.J_tip, ev.M, ev.bias, ev.tip_acc,
-                                       np.asarray(tau, dtype=float), self._viscous, self._coulomb,
-                                       self._coulomb_velocity, self._mass, self._inertia, self._r, self._gravity,
-                                       ddx_o, ddq, h, tau_f, B, c)
+        arms = ArmEvaluation(J_tip=ev.J_tip, M=ev.M, bias=ev.bias, tip_acc=ev.tip_acc)
+        out = ChainOutputs(ddx_o=ddx_o, ddq=ddq, h=h, tau_f=tau_f, B=B, c=c)
+        ok = constrained_accelerations(ev.x_o, ev.dx_o, ev.dq, arms, np.asarray(tau, dtype=float), self._friction,
+                                       self._object, out)
         if not ok:
             raise np.linalg.LinAlgError("Singular matrix")
         return ChainAccelerations(ddx_o, ddq, h, tau_f, B, c)

@@ -65,7 +65,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coopmanip.model.chain_kernels import IK_DONE, IK_FIRST, newton_advance
+from coopmanip.model.chain_kernels import IK_DONE, IK_FIRST, NewtonIterate, NewtonSettings, newton_advance
 from coopmanip.model.interface import (
     DEFAULT_COULOMB_VELOCITY,
     IK_MAX_ITERATIONS,
@@ -837,6 +837,8 @@ class TipSolver:
         self._R, self._p = tuple(v[0] for v in views), tuple(v[1] for v in views)
         self._kinematics = tuple(arm.kinematics_function() for arm in self.arms)
         self._min_sigma = np.array([arm.ik_min_sigma for arm in self.arms], dtype=float)
+        self._settings = NewtonSettings(max_step=IK_MAX_STEP, tolerance=IK_TOLERANCE, round_off=IK_ROUND_OFF,
+                                        min_sigma=self._min_sigma)
         self._J_c = np.empty((m, 6, 6))
         self._cand = np.empty((m, 6))
         self._rows = tuple(self._cand[i] for i in range(m))  # views: each arm's candidate joints
@@ -853,12 +855,12 @@ class TipSolver:
         cand, q, J, err, phase, low = self._cand, self._q, self._J, self._err, self._phase, self._low
         cand[...] = np.reshape(q_seed, (m, 6))
         phase.fill(IK_FIRST)
+        it = NewtonIterate(cand=cand, q=q, J=J, err=err, phase=phase, low=low)
         active = self._all
         for k in range(IK_MAX_ITERATIONS + 1):
             for i in active:
                 J_c[i] = kinematics[i](rows[i])
-            status = newton_advance(R_t, p_t, self._R, self._p, J_c, cand, q, J, err, phase, IK_MAX_STEP,
-                                    IK_TOLERANCE, IK_ROUND_OFF, k == IK_MAX_ITERATIONS, self._min_sigma, low)
+            status = newton_advance(R_t, p_t, self._R, self._p, J_c, it, self._settings, k == IK_MAX_ITERATIONS)
             if status > 0:
                 break
             if status < 0:
