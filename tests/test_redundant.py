@@ -391,3 +391,31 @@ def test_init_writes_a_scenario_for_a_seven_joint_arm_that_runs(tmp_path):
     assert code == 0, err
     a = load_run(out).arrays
     assert a["q"].shape[1] == 14 and np.abs(a["x_o"] - a["x_o_des"])[:, :3].max() < 5e-3
+
+
+def test_the_compiled_plant_is_the_numpy_plant(pair_with_friction, scenario):
+    """The compiled redundant plant (``model.redundant_step``, the arms on the compiled rigid-body kernels) takes
+    the numpy oracle's period: states with self-motion, friction, a torque and a disturbance, two substeps;
+    agreement to 1e-11 of each quantity's scale. A pose out of reach is refused by both with the same words."""
+    from coopmanip.plant import PlantState, SimulationError
+
+    system = pair_with_friction
+    plant = Plant(system, disturbance=lambda t: np.sin(np.arange(14) + 30 * t), substeps=2)
+    assert plant._redundant is not None
+    rng = np.random.default_rng(8)
+    for seed in range(3):
+        x, dx, q, dq = random_state(system, start_pose(scenario), seed)
+        state = PlantState(0.1, x, dx, q, dq)
+        tau = rng.normal(size=14) * 3.0
+        got, want = plant._step_redundant(state, tau, 1e-3), plant._step_redundant_reference(state, tau, 1e-3)
+        assert got.t == want.t
+        for name in ("x_o", "dx_o", "q", "dq"):
+            a, b = getattr(got, name), getattr(want, name)
+            np.testing.assert_allclose(a, b, atol=1e-11 * (1 + np.abs(b).max()), err_msg=name)
+    far = PlantState(0.0, x + np.array([2.0, 0, 0, 0, 0, 0]), dx, q, dq)
+    messages = []
+    for step in (plant._step_redundant, plant._step_redundant_reference):
+        with pytest.raises(SimulationError) as err:
+            step(far, tau, 1e-3)
+        messages.append(str(err.value))
+    assert messages[0] == messages[1] and "not reached" in messages[0]

@@ -348,6 +348,22 @@ def _self_motion_basis(system: CooperativeSystem, terms) -> np.ndarray:
     return Z
 
 
+def _compiled_redundant(system: CooperativeSystem):
+    """``(model, work)`` of the compiled redundant plant (:mod:`coopmanip.model.redundant_step`) for a spatial
+    system with a redundant arm, every arm from URDF; ``None`` otherwise (the numpy path serves it)."""
+    from coopmanip.model.objects import SpatialObject
+
+    if not (system.redundant and isinstance(system.obj, SpatialObject)):
+        return None
+    from coopmanip.model.urdf import UrdfArm
+
+    if not all(type(a) is UrdfArm for a in system.arms):
+        return None
+    from coopmanip.model.redundant_step import redundant_model, redundant_work
+
+    return redundant_model(system), redundant_work(system)
+
+
 def substeps_for(stiffness: float, dt: float) -> int:
     """The fewest RK4 substeps ``N`` of ``dt`` with ``(dt/N) λ ≤`` :data:`RK4_STABILITY_LIMIT` / :data:`STEP_SAFETY`."""
     return max(1, math.ceil(dt * stiffness * STEP_SAFETY / RK4_STABILITY_LIMIT - 1e-12))
@@ -445,6 +461,7 @@ class Plant:
     fault: ActuatorFault | None = None  # an actuator that stops delivering torque (SPEC §7)
     saturate: bool = True  # the drives saturate at the joints' effort limits (SPEC §8; saturated_torque)
     _chain: SpatialChain | None = field(init=False, repr=False, compare=False)
+    _redundant: tuple | None = field(init=False, repr=False, compare=False)  # the compiled redundant plant's
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "substeps", check_substeps(self.substeps))
@@ -453,10 +470,11 @@ class Plant:
                              f"{self.system.n_q - 1})")
         # spatial systems of URDF arms: the same equations through Pinocchio and compiled algebra
         object.__setattr__(self, "_chain", spatial_chain(self.system))
+        object.__setattr__(self, "_redundant", _compiled_redundant(self.system))
 
     def __getstate__(self) -> dict:
         """Pickled without the chain's workspace (rebuilt on unpickling)."""
-        return {k: v for k, v in self.__dict__.items() if k != "_chain"}
+        return {k: v for k, v in self.__dict__.items() if k not in ("_chain", "_redundant")}
 
     def __setstate__(self, state: dict) -> None:
         for k, v in state.items():
@@ -639,7 +657,32 @@ class Plant:
         return PlantState(t, x, v, q, dq, _Held(chain, J))
 
     def _step_redundant(self, state: PlantState, tau, dt: float) -> PlantState:
-        """:meth:`step` for a system with redundant arms: RK4 on the full state ``(x_o, q, ẋ_o, q̇)`` with the
+        """:meth:`step` for a system with redundant arms: every substep of the period in one compiled call
+        (:func:`~coopmanip.model.redundant_step.redundant_period`, the arms on the compiled rigid-body kernels)
+        for URDF arms, the same method as :meth:`_step_redundant_reference`, which takes the period over where the
+        compiled call stops (it words the refusal) and serves other arms."""
+        if self._redundant is None:
+            return self._step_redundant_reference(state, tau, dt)
+        from coopmanip.model.redundant_step import REDUNDANT_OK, redundant_period
+
+        model, work = self._redundant
+        n, n_q = self.system.n, self.system.n_q
+        substeps = self._substeps(state, dt)
+        h = dt / substeps
+        y = work.y
+        y[:n], y[n: n + n_q], y[n + n_q: 2 * n + n_q], y[2 * n + n_q:] = state.x_o, state.q, state.dx_o, state.dq
+        status = redundant_period(model, work, self._stage_torques(state.t, self._delivered(tau), h, substeps), h)
+        if status != REDUNDANT_OK:
+            return self._step_redundant_reference(state, tau, dt)
+        t = state.t
+        for _ in range(substeps):
+            t = t + h
+        x, q, v, dq = np.split(y.copy(), [n, n + n_q, 2 * n + n_q])
+        check_speed(t, dq, v, self.max_speed)
+        return PlantState(t, x, v, q, dq)
+
+    def _step_redundant_reference(self, state: PlantState, tau, dt: float) -> PlantState:
+        """:meth:`step` for a system with redundant arms, in numpy (the oracle): RK4 on the full state ``(x_o, q, ẋ_o, q̇)`` with the
         accelerations of :func:`constrained_dynamics` (eq. 4 with ``Φ θ̈ + Φ̇ θ̇ = 0``), the self-motion being
         part of the state; after each substep the joints are put back on the loop closure at the integrated
         object pose (Newton's least-norm steps from the integrated ``q``, to 1e-12) and ``q̇`` onto the

@@ -558,6 +558,63 @@ def joint_velocities(x_o, dx_o, r_body, J_tip, dq) -> bool:
     return True
 
 
+@njit(**_INLINE)
+def _object_dynamics(x_o, dx_o, mass, inertia, gravity, M_o, f_o) -> None:
+    """The object's ``M_o = blockdiag(m I, E_bᵀ I E_b)`` and ``f_o = −C_o ẋ_o − g_o = [m g; −E_bᵀ (I Ė_b φ̇ +
+    ω_b × I ω_b)]`` added into ``M_o``, ``f_o`` (zero on entry)."""
+    Eb, Ebd = np.empty((3, 3)), np.empty((3, 3))
+    _body_rate_matrix(x_o, dx_o, Eb, Ebd)
+    wb, ab, Iw, Ia, wIw = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    for a in range(3):
+        wb[a] = Eb[a, 0] * dx_o[3] + Eb[a, 1] * dx_o[4] + Eb[a, 2] * dx_o[5]
+        ab[a] = Ebd[a, 0] * dx_o[3] + Ebd[a, 1] * dx_o[4] + Ebd[a, 2] * dx_o[5]
+    for a in range(3):
+        Iw[a] = inertia[a, 0] * wb[0] + inertia[a, 1] * wb[1] + inertia[a, 2] * wb[2]
+        Ia[a] = inertia[a, 0] * ab[0] + inertia[a, 1] * ab[1] + inertia[a, 2] * ab[2]
+    _cross(wb, Iw, wIw)
+    IEb = np.empty((3, 3))
+    for a in range(3):
+        for b in range(3):
+            IEb[a, b] = inertia[a, 0] * Eb[0, b] + inertia[a, 1] * Eb[1, b] + inertia[a, 2] * Eb[2, b]
+    for a in range(3):
+        M_o[a, a] = mass
+        f_o[a] = mass * gravity[a]
+        s = 0.0
+        for k in range(3):
+            s -= Eb[k, a] * (Ia[k] + wIw[k])
+        f_o[3 + a] = s
+        for b in range(3):
+            M_o[3 + a, 3 + b] = Eb[0, a] * IEb[0, b] + Eb[1, a] * IEb[1, b] + Eb[2, a] * IEb[2, b]
+
+
+@njit(**_INLINE)
+def _grasp_jacobian(R, E, w, alpha, r_i, Jo, jdx) -> None:
+    """Grasp ``i``'s ``J_oi = [[I, −[r]× E], [0, E]]`` into ``Jo`` and ``J̇_oi ẋ_o = [ω × (ω × r) + (Ė φ̇) × r;
+    Ė φ̇]`` into ``jdx`` (``r = R r_i``; ``R, E, ω`` from :func:`_object_frame`, ``alpha = Ė φ̇``)."""
+    r, wr, wwr, ar, rE = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty((3, 3))
+    for a in range(3):
+        r[a] = R[a, 0] * r_i[0] + R[a, 1] * r_i[1] + R[a, 2] * r_i[2]
+    for b in range(3):
+        ex, ey, ez = E[0, b], E[1, b], E[2, b]
+        rE[0, b] = -(r[1] * ez - r[2] * ey)
+        rE[1, b] = -(r[2] * ex - r[0] * ez)
+        rE[2, b] = -(r[0] * ey - r[1] * ex)
+    for a in range(6):
+        for b in range(6):
+            Jo[a, b] = 0.0
+    for a in range(3):
+        Jo[a, a] = 1.0
+        for b in range(3):
+            Jo[a, 3 + b] = rE[a, b]
+            Jo[3 + a, 3 + b] = E[a, b]
+    _cross(w, r, wr)
+    _cross(w, wr, wwr)
+    _cross(alpha, r, ar)
+    for a in range(3):
+        jdx[a] = wwr[a] + ar[a]
+        jdx[3 + a] = alpha[a]
+
+
 @njit(**_OPTS)
 def constrained_accelerations(x_o, dx_o, dq, arms, tau, friction, obj, out) -> bool:
     """The plant's constrained dynamics at one state (module docstring); False if a matrix is singular.
@@ -578,32 +635,9 @@ def constrained_accelerations(x_o, dx_o, dq, arms, tau, friction, obj, out) -> b
     m = r_body.shape[0]
     R, E, Ed, w = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty(3)
     _object_frame(x_o, dx_o, R, E, Ed, w)
-    # object: M_o = blockdiag(m I, E_bᵀ I E_b) and f_o = −C_o ẋ_o − g_o = [m g; −E_bᵀ (I Ė_b φ̇ + ω_b × I ω_b)]
-    Eb, Ebd = np.empty((3, 3)), np.empty((3, 3))
-    _body_rate_matrix(x_o, dx_o, Eb, Ebd)
-    wb, ab, Iw, Ia, wIw = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3)
-    for a in range(3):
-        wb[a] = Eb[a, 0] * dx_o[3] + Eb[a, 1] * dx_o[4] + Eb[a, 2] * dx_o[5]
-        ab[a] = Ebd[a, 0] * dx_o[3] + Ebd[a, 1] * dx_o[4] + Ebd[a, 2] * dx_o[5]
-    for a in range(3):
-        Iw[a] = inertia[a, 0] * wb[0] + inertia[a, 1] * wb[1] + inertia[a, 2] * wb[2]
-        Ia[a] = inertia[a, 0] * ab[0] + inertia[a, 1] * ab[1] + inertia[a, 2] * ab[2]
-    _cross(wb, Iw, wIw)
     Mbar = np.zeros((6, 6))
     rhs = np.zeros(6)
-    IEb = np.empty((3, 3))
-    for a in range(3):
-        for b in range(3):
-            IEb[a, b] = inertia[a, 0] * Eb[0, b] + inertia[a, 1] * Eb[1, b] + inertia[a, 2] * Eb[2, b]
-    for a in range(3):
-        Mbar[a, a] = mass
-        rhs[a] = mass * gravity[a]
-        s = 0.0
-        for k in range(3):
-            s -= Eb[k, a] * (Ia[k] + wIw[k])
-        rhs[3 + a] = s
-        for b in range(3):
-            Mbar[3 + a, 3 + b] = Eb[0, a] * IEb[0, b] + Eb[1, a] * IEb[1, b] + Eb[2, a] * IEb[2, b]
+    _object_dynamics(x_o, dx_o, mass, inertia, gravity, Mbar, rhs)
     # arms: B_i = J_tip⁻¹ J_oi, c_i = J_tip⁻¹ (J̇_oi ẋ_o − J̇_tip q̇_i), f_i = τ_i + τ_f,i − b_i
     alpha = np.empty(3)  # Ė φ̇
     for a in range(3):
@@ -611,35 +645,14 @@ def constrained_accelerations(x_o, dx_o, dq, arms, tau, friction, obj, out) -> b
     LUs = np.empty((m, 6, 6))
     pivs = np.empty((m, 6), np.int64)
     f = np.empty((m, 6))
-    r, wr, wwr, ar, rE = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty((3, 3))
-    Jo = np.empty((6, 6))
+    Jo, jdx = np.empty((6, 6)), np.empty(6)
     col, MB, fMc = np.empty(6), np.empty((6, 6)), np.empty(6)
     for i in range(m):
-        for a in range(3):
-            r[a] = R[a, 0] * r_body[i, 0] + R[a, 1] * r_body[i, 1] + R[a, 2] * r_body[i, 2]
-        # J_oi = [[I, −[r]× E], [0, E]]
-        for b in range(3):
-            ex, ey, ez = E[0, b], E[1, b], E[2, b]
-            rE[0, b] = -(r[1] * ez - r[2] * ey)
-            rE[1, b] = -(r[2] * ex - r[0] * ez)
-            rE[2, b] = -(r[0] * ey - r[1] * ex)
-        for a in range(6):
-            for b in range(6):
-                Jo[a, b] = 0.0
-        for a in range(3):
-            Jo[a, a] = 1.0
-            for b in range(3):
-                Jo[a, 3 + b] = rE[a, b]
-                Jo[3 + a, 3 + b] = E[a, b]
-        # J̇_oi ẋ_o = [ω × (ω × r) + (Ė φ̇) × r; Ė φ̇]
-        _cross(w, r, wr)
-        _cross(w, wr, wwr)
-        _cross(alpha, r, ar)
+        _grasp_jacobian(R, E, w, alpha, r_body[i], Jo, jdx)
         if not lu_factor(J_tip[i], LUs[i], pivs[i]):
             return False
-        for a in range(3):
-            col[a] = wwr[a] + ar[a] - tip_acc[i, a]
-            col[3 + a] = alpha[a] - tip_acc[i, 3 + a]
+        for a in range(6):
+            col[a] = jdx[a] - tip_acc[i, a]
         lu_solve(LUs[i], pivs[i], col, c[i])
         for b in range(6):
             for a in range(6):
