@@ -28,6 +28,7 @@ __all__ = [
     "resultant_matrix",
     "squeeze_basis",
     "object_wrenches",
+    "object_wrenches_at",
     "generalized_object_force",
     "resultant_wrench",
     "split_wrench",
@@ -80,6 +81,13 @@ def _squeeze_basis(system: CooperativeSystem) -> np.ndarray:
 def object_wrenches(terms: ChainTerms, h) -> np.ndarray:
     """``h_o = J_oqᵀ h``: each end-effector wrench moved to the object's COM."""
     return terms.J_oq.T @ np.ravel(h)
+
+
+def object_wrenches_at(system: CooperativeSystem, x_o, h) -> np.ndarray:
+    """``h_o = J_oqᵀ h`` at the object pose ``x_o``: :func:`object_wrenches` from the grasp maps ``G_i(x_o)`` alone
+    (the transport needs no joints)."""
+    h = np.asarray(h, dtype=float).reshape(system.m, system.n)
+    return np.concatenate([system.obj.grasp_map(x_o, i).T @ h[i] for i in range(system.m)])
 
 
 def generalized_object_force(terms: ChainTerms, h_o) -> np.ndarray:

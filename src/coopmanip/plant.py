@@ -540,8 +540,9 @@ class Plant:
         """``h_o = J_oqᵀ h``: end-effector wrenches ``h`` (m × n) moved to the object's COM at ``state``."""
         if self._chain is not None:
             return self._chain.object_wrenches(state.x_o, h)
-        terms = chain_terms(self.system, state.x_o, state.dx_o, state.q, state.dq, reduction=False)
-        return terms.J_oq.T @ np.ravel(h)
+        from coopmanip.forces import object_wrenches_at
+
+        return object_wrenches_at(self.system, state.x_o, h)
 
     def _held(self, state: PlantState) -> "_Held":
         """What this plant keeps with ``state``: its chain evaluation there (made once) and the last torque's

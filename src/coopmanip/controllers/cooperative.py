@@ -20,6 +20,7 @@ from coopmanip.forces import (
     SqueezePartition,
     check_redundant_passive,
     object_wrenches,
+    object_wrenches_at,
     position_torques,
     split_wrench,
     squeeze_coordinates,
@@ -162,10 +163,10 @@ class CooperativeController:
 
     def object_wrenches(self, x_o, q, h) -> np.ndarray:
         """``h_o = J_oqᵀ h`` on the controller's model: measured wrenches ``h`` (m × n) moved to the
-        object's COM at the estimated pose ``x_o`` (encoders ``q`` pick the joints' branch)."""
+        object's COM at the estimated pose ``x_o`` (the grasp maps alone; ``q``, the encoders, is not needed)."""
         if self._chain is not None:
             return self._chain.object_wrenches(x_o, h)
-        return object_wrenches(chain_terms(self.system, x_o, np.zeros(self.system.n), q=q, reduction=False), h)
+        return object_wrenches_at(self.system, x_o, h)
 
     def initial_integral(self) -> np.ndarray:
         return np.zeros(len(self._controlled))
