@@ -419,3 +419,21 @@ def test_the_compiled_plant_is_the_numpy_plant(pair_with_friction, scenario):
             step(far, tau, 1e-3)
         messages.append(str(err.value))
     assert messages[0] == messages[1] and "not reached" in messages[0]
+
+
+def test_the_compiled_outputs_are_the_constrained_dynamics(pair_with_friction, scenario):
+    """``Plant.outputs`` of a redundant system (the compiled rate) equals :func:`constrained_dynamics`: ẍ_o, q̈,
+    the wrenches and the friction, at states with self-motion (1e-11 of the scale)."""
+    from coopmanip.plant import PlantState
+
+    system = pair_with_friction
+    plant = Plant(system)
+    rng = np.random.default_rng(9)
+    for seed in range(3):
+        x, dx, q, dq = random_state(system, start_pose(scenario), seed)
+        tau = rng.normal(size=14) * 4.0
+        got = plant.outputs(PlantState(0.0, x, dx, q, dq), tau)
+        want = constrained_dynamics(system, x, dx, q, dq, tau)
+        for name in ("ddx_o", "ddq", "h", "tau_friction"):
+            a, b = getattr(got, name), getattr(want, name)
+            np.testing.assert_allclose(a, b, atol=1e-11 * (1 + np.abs(b).max()), err_msg=name)

@@ -531,10 +531,28 @@ class Plant:
         if self._chain is not None:
             acc = self._accelerations(state, self._delivered(tau) + self.tau_d(state.t))
             return Accelerations(acc.ddx_o, acc.ddq, acc.h, acc.tau_friction)
+        if self._redundant is not None:
+            acc = self._redundant_outputs(state, self._delivered(tau) + self.tau_d(state.t))
+            if acc is not None:
+                return acc
         return constrained_dynamics(
             self.system, state.x_o, state.dx_o, state.q, state.dq,
             self._delivered(tau) + self.tau_d(state.t)
         )
+
+    def _redundant_outputs(self, state: PlantState, tau) -> Accelerations | None:
+        """:meth:`outputs` through the compiled redundant plant (:func:`~coopmanip.model.redundant_step.
+        redundant_rate`); ``None`` where it stops (a singular matrix: :func:`constrained_dynamics` words it)."""
+        from coopmanip.model.redundant_step import redundant_rate
+
+        model, work = self._redundant
+        n, n_q = self.system.n, self.system.n_q
+        z, out = work.z, np.empty(2 * (n + n_q))
+        z[:n], z[n: n + n_q], z[n + n_q: 2 * n + n_q], z[2 * n + n_q:] = state.x_o, state.q, state.dx_o, state.dq
+        if not redundant_rate(model, work, z, np.asarray(tau, dtype=float), out):
+            return None
+        return Accelerations(out[n + n_q: 2 * n + n_q].copy(), out[2 * n + n_q:].copy(), work.h.copy(),
+                             work.tau_f.copy())
 
     def object_wrenches(self, state: PlantState, h) -> np.ndarray:
         """``h_o = J_oqᵀ h``: end-effector wrenches ``h`` (m × n) moved to the object's COM at ``state``."""

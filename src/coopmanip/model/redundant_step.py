@@ -40,7 +40,7 @@ from coopmanip.model.interface import IK_MAX_ITERATIONS, IK_MAX_STEP, IK_ROUND_O
 from coopmanip.model.rigid_body import arm_terms, chain_work, mass_matrix, tip_jacobian
 
 __all__ = ["RedundantModel", "RedundantWork", "redundant_model", "redundant_work", "redundant_period",
-           "REDUNDANT_OK", "REDUNDANT_NOT_FINITE", "REDUNDANT_UNREACHED", "REDUNDANT_SINGULAR"]
+           "redundant_rate", "REDUNDANT_OK", "REDUNDANT_NOT_FINITE", "REDUNDANT_UNREACHED", "REDUNDANT_SINGULAR"]
 
 #: :func:`redundant_period`'s status: done; the state not finite; a loop closure not reached (or an arm too near
 #: a singularity); a matrix singular. The caller words a refusal through the numpy oracle.
@@ -69,6 +69,8 @@ class RedundantWork(NamedTuple):
     g: tuple  # m (n_i,)
     J: tuple  # m (6, n_i)
     tip_acc: np.ndarray  # (m, 6) J̇ q̇
+    h: np.ndarray  # (m, 6) the last rate's end-effector wrenches (on the object at the grasp, world axes)
+    tau_f: np.ndarray  # (n_q,) and its friction torques
     y: np.ndarray  # (12 + 2 n_q,) [x_o, q, ẋ_o, q̇]
     k: np.ndarray  # (4, 12 + 2 n_q) the stages' rates
     z: np.ndarray  # (12 + 2 n_q,) a stage's point
@@ -100,7 +102,8 @@ def redundant_work(system) -> RedundantWork:
     return RedundantWork(
         arms=tuple(chain_work(n) for n in ns), M=tuple(np.zeros((n, n)) for n in ns),
         bias=tuple(np.zeros(n) for n in ns), g=tuple(np.zeros(n) for n in ns), J=tuple(np.zeros((6, n)) for n in ns),
-        tip_acc=np.zeros((m, 6)), y=np.zeros(size), k=np.zeros((4, size)), z=np.zeros(size),
+        tip_acc=np.zeros((m, 6)), h=np.zeros((m, 6)), tau_f=np.zeros(system.n_q), y=np.zeros(size),
+        k=np.zeros((4, size)), z=np.zeros(size),
         R_t=np.zeros((m, 3, 3)), p_t=np.zeros((m, 3)))
 
 
@@ -108,9 +111,10 @@ _OPTS = dict(cache=True, error_model="numpy")
 
 
 @njit(**_OPTS)
-def _rate(model, work, z, tau, out) -> bool:
+def redundant_rate(model, work, z, tau, out) -> bool:
     """``out = [ẋ_o, q̇, ẍ_o, q̈]`` at the point ``z = [x_o, q, ẋ_o, q̇]`` under the applied ``tau`` (module
-    docstring); False if a matrix is singular."""
+    docstring), the wrenches into ``work.h`` and the friction into ``work.tau_f``; False if a matrix is
+    singular."""
     r_body, mass, inertia, gravity = model.obj
     m, n_q = r_body.shape[0], model.viscous.shape[0]
     x, v = z[0:6], z[6 + n_q: 12 + n_q]
@@ -136,8 +140,9 @@ def _rate(model, work, z, tau, out) -> bool:
         f = np.empty(n)
         for j in range(n):
             qd = dq[s0 + j]
-            f[j] = tau[s0 + j] - (model.viscous[s0 + j] * qd + model.coulomb[s0 + j] *
-                                  np.tanh(qd / model.coulomb_velocity[i])) - work.bias[i][j]
+            work.tau_f[s0 + j] = -(model.viscous[s0 + j] * qd + model.coulomb[s0 + j] *
+                                   np.tanh(qd / model.coulomb_velocity[i]))
+            f[j] = tau[s0 + j] + work.tau_f[s0 + j] - work.bias[i][j]
         y_f, col, Yc = np.empty(n), np.empty(n), np.empty((n, 6))
         if not cholesky_solve(M_i, f, y_f):
             return False
@@ -206,7 +211,7 @@ def _rate(model, work, z, tau, out) -> bool:
             for k in range(6):
                 s -= Jo[a, k] * ddx[k]
             hv[a] = s
-        hi = np.empty(6)
+        hi = work.h[i]
         for a in range(6):
             s = 0.0
             for k in range(6):
@@ -214,9 +219,7 @@ def _rate(model, work, z, tau, out) -> bool:
             hi[a] = s
         f = np.empty(n)
         for j in range(n):
-            qd = dq[s0 + j]
-            s = tau[s0 + j] - (model.viscous[s0 + j] * qd + model.coulomb[s0 + j] *
-                               np.tanh(qd / model.coulomb_velocity[i])) - work.bias[i][j]
+            s = tau[s0 + j] + work.tau_f[s0 + j] - work.bias[i][j]
             for a in range(6):
                 s -= work.J[i][a, j] * hi[a]
             f[j] = s
@@ -336,19 +339,19 @@ def redundant_period(model, work, tau, h) -> int:
     y, k, z = work.y, work.k, work.z
     size = y.shape[0]
     for s in range(tau.shape[0] // 2):
-        if not _rate(model, work, y, tau[2 * s], k[0]):
+        if not redundant_rate(model, work, y, tau[2 * s], k[0]):
             return REDUNDANT_SINGULAR
         for j in range(size):
             z[j] = y[j] + h / 2 * k[0, j]
-        if not _rate(model, work, z, tau[2 * s + 1], k[1]):
+        if not redundant_rate(model, work, z, tau[2 * s + 1], k[1]):
             return REDUNDANT_SINGULAR
         for j in range(size):
             z[j] = y[j] + h / 2 * k[1, j]
-        if not _rate(model, work, z, tau[2 * s + 1], k[2]):
+        if not redundant_rate(model, work, z, tau[2 * s + 1], k[2]):
             return REDUNDANT_SINGULAR
         for j in range(size):
             z[j] = y[j] + h * k[2, j]
-        if not _rate(model, work, z, tau[2 * s + 2], k[3]):
+        if not redundant_rate(model, work, z, tau[2 * s + 2], k[3]):
             return REDUNDANT_SINGULAR
         finite = True
         for j in range(size):
