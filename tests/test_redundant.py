@@ -437,3 +437,15 @@ def test_the_compiled_outputs_are_the_constrained_dynamics(pair_with_friction, s
         for name in ("ddx_o", "ddq", "h", "tau_friction"):
             a, b = getattr(got, name), getattr(want, name)
             np.testing.assert_allclose(a, b, atol=1e-11 * (1 + np.abs(b).max()), err_msg=name)
+
+
+def test_a_passive_set_that_leaves_the_object_uncontrollable_is_one_line(tmp_path):
+    """Nine of the pair's fourteen joints passive: five active joints cannot control the bar's six coordinates
+    (n_a ≥ n, paper §2.3): one line naming ``system.passive``, exit 2, nothing written."""
+    out = tmp_path / "run"
+    passive = "[[1,1],[1,2],[1,3],[1,4],[1,5],[2,1],[2,2],[2,3],[2,4]]"
+    code, _, err = cli(["run", "panda-under-game", "--out", out, "-q", "--set", f"system.passive={passive}"])
+    assert code == 2
+    line = one_error_line(err)
+    assert "system.passive" in line and "leave 5 active" in line
+    assert not out.exists()
