@@ -6,7 +6,7 @@ friction's fastest rate against the reduced inertia along the task. Oracles: RK4
 polynomial (the limit), the plant's own accelerations differentiated numerically (the rate ``λ``,
 a second formulation: the KKT solve of ``constrained_dynamics`` against the eigenvalue problem),
 and self-convergence: halving the step from the chosen one leaves the paper's indexes unchanged
-to 0.05 % (the plant's stated accuracy; measured: < 1e-5 % planar and spatial).
+to 0.05 % (the plant's stated accuracy; measured: < 1e-5 % planar and spatial, < 1e-5 % with redundant arms).
 """
 
 from __future__ import annotations
@@ -161,6 +161,9 @@ def indexes_at(experiment, substeps: int, duration: float) -> np.ndarray:
     # is 6.7 % off in L2[x̃] and 7.4 % in E[h_oS] from ten, two are 0.7 % off: the test separates them.
     # The whole 5 s run takes ≈ 5× longer and converges alike (measured: < 1e-5 % at 5 against 20).
     ("ur5e-full-game", 1.0),
+    # redundant arms, the state with self-motion (measured: 2 substeps against 4 differ by < 3e-8 relative)
+    ("panda-full-game", 1.0),
+    ("panda-under-game", 1.0),
 ])
 @pytest.mark.slow
 def test_indexes_converged_at_the_chosen_step(name, duration):

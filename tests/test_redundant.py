@@ -449,3 +449,32 @@ def test_a_passive_set_that_leaves_the_object_uncontrollable_is_one_line(tmp_pat
     line = one_error_line(err)
     assert "system.passive" in line and "leave 5 active" in line
     assert not out.exists()
+
+
+def test_the_friction_stiffness_includes_the_self_motion(pair_with_friction, scenario):
+    """The plant's step rule (``friction_stiffness``) for redundant arms: the fastest rate of the plant's
+    velocity dynamics at rest over every admissible velocity, the object's and the self-motion's
+    (coordinates ``T = [B, [0; null(J_i)]]``): the eigenvalues of the plant's ``∂θ̈/∂θ̇`` in those coordinates
+    by central differences (ε = 1e-7 rad/s ≪ v_s = 0.2) against the rule's generalised eigenproblem (1e-6)."""
+    from coopmanip.plant import _self_motion_basis, friction_stiffness
+
+    system = pair_with_friction
+    x = start_pose(scenario)
+    q = joint_state(system, x)
+    terms = chain_terms(system, x, np.zeros(6), q, np.zeros(14))
+    Z = _self_motion_basis(system, terms)
+    T = np.zeros((20, 6 + Z.shape[1]))
+    T[:, :6], T[6:, 6:] = terms.B, Z
+    eps, cols = 1e-7, []
+    for k in range(T.shape[1]):
+        c = []
+        for s in (1, -1):
+            v = s * eps * T[:, k]
+            acc = constrained_dynamics(system, x, v[:6], q, v[6:], np.zeros(14))
+            c.append(np.linalg.lstsq(T, np.concatenate([acc.ddx_o, acc.ddq]), rcond=None)[0])
+        cols.append((c[0] - c[1]) / (2 * eps))
+    rates = -np.linalg.eigvals(np.array(cols).T)
+    lam, _ = friction_stiffness(system, x, q)
+    assert np.max(np.abs(rates.imag)) <= 1e-6 * lam
+    assert lam == pytest.approx(rates.real.max(), rel=1e-6)
+    assert Z.shape[1] == 2  # one self-motion per arm

@@ -14,7 +14,10 @@ the plane, 6 in space),
 so the integrated state is ``(x_o, ẋ_o)``; the joints follow from inverse kinematics
 on the branch held by continuity (closed form for the analytic planar arm, Newton's
 method seeded by the last ``q`` for URDF arms), and the loop closure is exact to
-round-off at every instant. Every arm enters through the arm interface, so this one
+round-off at every instant. Redundant arms (more joints than the object has DOF) add their
+self-motion, so their state is ``(x_o, q, ẋ_o, q̇)``, its joints put back on the loop closure
+after every substep (:meth:`Plant._step_redundant`; compiled for URDF arms,
+:mod:`coopmanip.model.redundant_step`). Every arm enters through the arm interface, so this one
 plant serves planar and spatial systems. The
 state is advanced with classical RK4 between control instants (zero-order-hold
 torques; the physical disturbance ``τ_d(t)`` and friction are evaluated at every
@@ -701,8 +704,8 @@ class Plant:
         return PlantState(t, x, v, q, dq)
 
     def _step_redundant_reference(self, state: PlantState, tau, dt: float) -> PlantState:
-        """:meth:`step` for a system with redundant arms, in numpy (the oracle): RK4 on the full state ``(x_o, q, ẋ_o, q̇)`` with the
-        accelerations of :func:`constrained_dynamics` (eq. 4 with ``Φ θ̈ + Φ̇ θ̇ = 0``), the self-motion being
+        """:meth:`step` for a system with redundant arms, in numpy (the oracle): RK4 on the full state
+        ``(x_o, q, ẋ_o, q̇)`` with the accelerations of :func:`constrained_dynamics` (eq. 4 with ``Φ θ̈ + Φ̇ θ̇ = 0``), the self-motion being
         part of the state; after each substep the joints are put back on the loop closure at the integrated
         object pose (Newton's least-norm steps from the integrated ``q``, to 1e-12) and ``q̇`` onto the
         velocity constraint, its self-motion kept (:func:`~coopmanip.model.system.joint_state`): the
