@@ -17,13 +17,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from helpers import cli, one_error_line
-from test_spatial import _pinocchio_closed_chain
+from test_spatial import _pinocchio_closed_chain, assert_pinocchio_constraint_dynamics
 
 from coopmanip.controllers.cooperative import Measurement
 from coopmanip.experiments.build import build_experiment, nominal_system
 from coopmanip.experiments.scenario import ScenarioError, load_scenario
 from coopmanip.forces import position_torques, split_wrench
-from coopmanip.model.objects import euler_rate_matrix, euler_rate_matrix_dot, rotation_rpy
 from coopmanip.model.redundancy import PostureLaw, weighted_inverse, weighted_inverse_dot
 from coopmanip.model.system import (
     CooperativeSystem,
@@ -140,8 +139,6 @@ def test_the_inverse_and_B_follow_the_motion(pair, scenario):
 def test_constrained_dynamics_against_pinocchios_constraint_dynamics(pair_with_friction, scenario):
     """Pinocchio's own closed-chain dynamics (as ``tests/test_spatial.py`` for six joints) gives our plant's
     ``ẍ_o`` and ``q̈`` of two seven-joint arms, at states with self-motion, with friction and a torque."""
-    import pinocchio as pin
-
     system = pair_with_friction
     model, body, tips = _pinocchio_closed_chain(system)
     data = model.createData()
@@ -150,28 +147,7 @@ def test_constrained_dynamics_against_pinocchios_constraint_dynamics(pair_with_f
         x, dx, q, dq = random_state(system, start_pose(scenario), seed)
         assert self_motion(system, q, dq) > 1e-2
         tau = rng.normal(size=system.n_q) * 5.0
-        acc = constrained_dynamics(system, x, dx, q, dq, tau)
-        tau_f = np.concatenate([a.friction(dq[sl]) for a, sl in zip(system.arms, system.slices)])
-        R, E = rotation_rpy(x[3:]), euler_rate_matrix(x[3:])
-        w_b, v_b = R.T @ (E @ dx[3:]), R.T @ dx[:3]
-        T_o = pin.SE3(R, x[:3])
-        contacts, datas = pin.StdVec_RigidConstraintModel(), pin.StdVec_RigidConstraintData()
-        for fid, target in zip(tips, system.obj.grasp_targets(x)):
-            frame = model.frames[fid]
-            grasp = T_o.inverse() * pin.SE3(target[:3, :3], target[:3, 3])
-            contacts.append(pin.RigidConstraintModel(pin.ContactType.CONTACT_6D, model, frame.parentJoint,
-                                                     frame.placement, body, grasp, pin.ReferenceFrame.LOCAL))
-            datas.append(contacts[-1].createData())
-        pin.initConstraintDynamics(model, data, contacts, datas)
-        q_full = np.concatenate([x[:3], pin.Quaternion(R).coeffs(), q])
-        v_full = np.concatenate([v_b, w_b, dq])
-        ddq = pin.constraintDynamics(model, data, q_full, v_full, np.concatenate([np.zeros(6), tau + tau_f]),
-                                     contacts, datas, pin.ProximalSettings(1e-14, 1e-12, 50))
-        scale = 1e-9 * (1 + np.abs(ddq).max())
-        np.testing.assert_allclose(R @ (ddq[:3] + np.cross(w_b, v_b)), acc.ddx_o[:3], atol=scale)
-        np.testing.assert_allclose(R @ ddq[3:6], E @ acc.ddx_o[3:] + euler_rate_matrix_dot(x[3:], dx[3:]) @ dx[3:],
-                                   atol=scale)
-        np.testing.assert_allclose(ddq[6:], acc.ddq, atol=scale)
+        assert_pinocchio_constraint_dynamics(system, model, body, tips, data, x, dx, q, dq, tau)
 
 
 def test_energy_is_conserved_with_self_motion_and_the_loop_stays_closed(pair, scenario):

@@ -204,12 +204,41 @@ def _pinocchio_closed_chain(system):
     return model, body, [model.getFrameId(t) for t in tips]
 
 
+def assert_pinocchio_constraint_dynamics(system, model, body, tips, data, x, dx, q, dq, tau) -> None:
+    """Pinocchio's ``constraintDynamics`` on the chain of :func:`_pinocchio_closed_chain` (each grasp a 6-D
+    contact) gives our plant's ẍ_o and q̈ at ``(x, ẋ, q, q̇)`` under ``tau`` plus friction (1e-9 of the scale): the
+    object's p̈ = R (a + ω_b × v_b) and ω̇ = R ω̇_b against ours, ω̇ = E φ̈ + Ė φ̇ (SPEC §5)."""
+    import pinocchio as pin
+
+    acc = constrained_dynamics(system, x, dx, q, dq, tau)
+    tau_f = np.concatenate([a.friction(dq[sl]) for a, sl in zip(system.arms, system.slices)])
+    R, E = rotation_rpy(x[3:]), euler_rate_matrix(x[3:])
+    w_b, v_b = R.T @ (E @ dx[3:]), R.T @ dx[:3]
+    T_o = pin.SE3(R, x[:3])
+    contacts, datas = pin.StdVec_RigidConstraintModel(), pin.StdVec_RigidConstraintData()
+    for fid, target in zip(tips, system.obj.grasp_targets(x)):
+        frame = model.frames[fid]
+        grasp = T_o.inverse() * pin.SE3(target[:3, :3], target[:3, 3])
+        contacts.append(pin.RigidConstraintModel(pin.ContactType.CONTACT_6D, model, frame.parentJoint,
+                                                 frame.placement, body, grasp, pin.ReferenceFrame.LOCAL))
+        datas.append(contacts[-1].createData())
+    pin.initConstraintDynamics(model, data, contacts, datas)
+    q_full = np.concatenate([x[:3], pin.Quaternion(R).coeffs(), q])
+    v_full = np.concatenate([v_b, w_b, dq])
+    ddq = pin.constraintDynamics(model, data, q_full, v_full, np.concatenate([np.zeros(6), tau + tau_f]),
+                                 contacts, datas, pin.ProximalSettings(1e-14, 1e-12, 50))
+    scale = 1e-9 * (1 + np.abs(ddq).max())
+    np.testing.assert_allclose(R @ (ddq[:3] + np.cross(w_b, v_b)), acc.ddx_o[:3], atol=scale)
+    np.testing.assert_allclose(R @ ddq[3:6], E @ acc.ddx_o[3:] + euler_rate_matrix_dot(x[3:], dx[3:]) @ dx[3:],
+                               atol=scale)
+    np.testing.assert_allclose(ddq[6:], acc.ddq, atol=scale)
+
+
 @pytest.mark.parametrize("which", ["two", "three"])
 def test_constrained_dynamics_against_pinocchios_constraint_dynamics(which, request):
     """Pinocchio's ``constraintDynamics`` on the same closed chain (the object a free flyer, each grasp a 6-D
     contact) gives our plant's ẍ_o and q̈ (1e-9 of the scale), with friction and a random torque: the object's
     p̈ = R (a + ω_b × v_b) and ω̇ = R ω̇_b against ours, ω̇ = E φ̈ + Ė φ̇ (SPEC §5)."""
-    import pinocchio as pin
 
     system = request.getfixturevalue(which)
     arms = tuple(type(a)(a.urdf, a.tip_frame, a.joints, base=a.base, q_home=a.q_home, **FRICTION)
@@ -221,28 +250,7 @@ def test_constrained_dynamics_against_pinocchios_constraint_dynamics(which, requ
     for seed in range(3):
         x, dx, q, dq = random_state(sys_f, seed)
         tau = rng.normal(size=sys_f.n_q) * 5.0
-        acc = constrained_dynamics(sys_f, x, dx, q, dq, tau)
-        tau_f = np.concatenate([a.friction(dq[sl]) for a, sl in zip(arms, sys_f.slices)])
-        R, E = rotation_rpy(x[3:]), euler_rate_matrix(x[3:])
-        w_b, v_b = R.T @ (E @ dx[3:]), R.T @ dx[:3]
-        T_o = pin.SE3(R, x[:3])
-        contacts, datas = pin.StdVec_RigidConstraintModel(), pin.StdVec_RigidConstraintData()
-        for fid, target in zip(tips, sys_f.obj.grasp_targets(x)):
-            frame = model.frames[fid]
-            grasp = T_o.inverse() * pin.SE3(target[:3, :3], target[:3, 3])
-            contacts.append(pin.RigidConstraintModel(pin.ContactType.CONTACT_6D, model, frame.parentJoint,
-                                                     frame.placement, body, grasp, pin.ReferenceFrame.LOCAL))
-            datas.append(contacts[-1].createData())
-        pin.initConstraintDynamics(model, data, contacts, datas)
-        q_full = np.concatenate([x[:3], pin.Quaternion(R).coeffs(), q])
-        v_full = np.concatenate([v_b, w_b, dq])
-        ddq = pin.constraintDynamics(model, data, q_full, v_full, np.concatenate([np.zeros(6), tau + tau_f]),
-                                     contacts, datas, pin.ProximalSettings(1e-14, 1e-12, 50))
-        scale = 1e-9 * (1 + np.abs(ddq).max())
-        np.testing.assert_allclose(R @ (ddq[:3] + np.cross(w_b, v_b)), acc.ddx_o[:3], atol=scale)
-        np.testing.assert_allclose(R @ ddq[3:6], E @ acc.ddx_o[3:] + euler_rate_matrix_dot(x[3:], dx[3:]) @ dx[3:],
-                                   atol=scale)
-        np.testing.assert_allclose(ddq[6:], acc.ddq, atol=scale)
+        assert_pinocchio_constraint_dynamics(sys_f, model, body, tips, data, x, dx, q, dq, tau)
 
 
 def energy(system, state):

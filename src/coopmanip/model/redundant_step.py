@@ -108,6 +108,30 @@ def redundant_work(system) -> RedundantWork:
 
 
 _OPTS = dict(cache=True, error_model="numpy")
+_INLINE = dict(cache=True, error_model="numpy", inline="always")
+
+
+@njit(**_INLINE)
+def _product(A, B, out) -> None:
+    """``out = A B``."""
+    for a in range(A.shape[0]):
+        for b in range(B.shape[1]):
+            s = 0.0
+            for k in range(A.shape[1]):
+                s += A[a, k] * B[k, b]
+            out[a, b] = s
+
+
+@njit(**_INLINE)
+def _inverse_times_transpose(M, J, Y) -> bool:
+    """``Y = M⁻¹ Jᵀ`` (n × 6), column by column (Cholesky); False if ``M`` is not positive definite."""
+    col = np.empty(M.shape[0])
+    for b in range(J.shape[0]):
+        for j in range(M.shape[0]):
+            col[j] = J[b, j]
+        if not cholesky_solve(M, col, Y[:, b]):
+            return False
+    return True
 
 
 @njit(**_OPTS)
@@ -143,21 +167,11 @@ def redundant_rate(model, work, z, tau, out) -> bool:
             work.tau_f[s0 + j] = -(model.viscous[s0 + j] * qd + model.coulomb[s0 + j] *
                                    np.tanh(qd / model.coulomb_velocity[i]))
             f[j] = tau[s0 + j] + work.tau_f[s0 + j] - work.bias[i][j]
-        y_f, col, Yc = np.empty(n), np.empty(n), np.empty((n, 6))
-        if not cholesky_solve(M_i, f, y_f):
+        y_f, Yc = np.empty(n), np.empty((n, 6))
+        if not (cholesky_solve(M_i, f, y_f) and _inverse_times_transpose(M_i, J_i, Yc)):
             return False
-        for b in range(6):
-            for j in range(n):
-                col[j] = J_i[b, j]
-            if not cholesky_solve(M_i, col, Yc[:, b]):
-                return False
         Ainv = np.empty((6, 6))  # J M⁻¹ Jᵀ
-        for a in range(6):
-            for b in range(6):
-                s = 0.0
-                for j in range(n):
-                    s += J_i[a, j] * Yc[j, b]
-                Ainv[a, b] = s
+        _product(J_i, Yc, Ainv)
         e6, c6 = np.zeros(6), np.empty(6)
         for b in range(6):
             e6[b] = 1.0
@@ -254,12 +268,7 @@ def _close_loop(model, work, y) -> int:
         for _ in range(IK_MAX_ITERATIONS):
             if err <= IK_ROUND_OFF:
                 break
-            for a in range(6):  # J Jᵀ λ = e, step = Jᵀ λ
-                for b in range(6):
-                    s = 0.0
-                    for j in range(n):
-                        s += J[a, j] * J[b, j]
-                    JJt[a, b] = s
+            _product(J, J.T, JJt)  # J Jᵀ λ = e, step = Jᵀ λ
             if not cholesky_solve(JJt, e, lam6):
                 return REDUNDANT_SINGULAR
             size = 0.0
@@ -284,12 +293,7 @@ def _close_loop(model, work, y) -> int:
             err = err_new
         if not err <= IK_TOLERANCE:
             return REDUNDANT_UNREACHED
-        for a in range(6):  # the smallest singular value of J against min_sigma: J Jᵀ − σ² I positive definite
-            for b in range(6):
-                s = 0.0
-                for j in range(n):
-                    s += J[a, j] * J[b, j]
-                JJt[a, b] = s
+        _product(J, J.T, JJt)  # the smallest singular value of J against min_sigma: J Jᵀ − σ² I positive definite
         sig = model.min_sigma[i]
         if sig > 0.0:
             for a in range(6):
@@ -309,18 +313,10 @@ def _close_loop(model, work, y) -> int:
             for j in range(n):
                 s -= J[a, j] * dq[j]
             res[a] = s
-        Yc, col = np.empty((n, 6)), np.empty(n)
-        for b in range(6):
-            for j in range(n):
-                col[j] = J[b, j]
-            if not cholesky_solve(work.M[i], col, Yc[:, b]):
-                return REDUNDANT_SINGULAR
-        for a in range(6):
-            for b in range(6):
-                s = 0.0
-                for j in range(n):
-                    s += J[a, j] * Yc[j, b]
-                JJt[a, b] = s
+        Yc = np.empty((n, 6))
+        if not _inverse_times_transpose(work.M[i], J, Yc):
+            return REDUNDANT_SINGULAR
+        _product(J, Yc, JJt)
         if not cholesky_solve(JJt, res, lam6):
             return REDUNDANT_SINGULAR
         for j in range(n):
