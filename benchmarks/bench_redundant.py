@@ -10,9 +10,11 @@ In one process, one after the other, over ``--duration`` simulated seconds of ea
   at the task's start with the holding torque's neighbourhood (median of ``--repeat`` calls).
 
 Each run is timed after a warm-up run (compiles excluded). Prints ms per control step and the ratio to the
-six-joint loop (issue target: at most 1.5×).
+six-joint loop (issue target: at most 1.5×). With ``--track``: every bundled Panda-pair case over its whole
+task, the largest position and orientation error and joint speed (target: within 5 mm, the speeds within the
+URDF's velocity limits) and the wall time.
 
-    python benchmarks/bench_redundant.py [--duration 1.0] [--repeat 200]
+    python benchmarks/bench_redundant.py [--duration 1.0] [--repeat 200] [--track]
 """
 
 from __future__ import annotations
@@ -58,12 +60,30 @@ def plant_period(repeat: int) -> tuple[float, float]:
     return out[0], out[1]
 
 
+def track() -> None:
+    """The six bundled Panda-pair cases over their whole task (module docstring)."""
+    for name in [f"panda-{a}-{k}" for a in ("full", "under") for k in ("game", "lpv", "hybrid")]:
+        ex = build_experiment(load_scenario(name))
+        t0 = time.perf_counter()
+        traj = simulate(ex.plant, ex.controller, ex.scenario.duration)
+        wall = time.perf_counter() - t0
+        err = np.abs(traj.x_o - traj.x_o_des)
+        limits = np.concatenate([a.velocity_limit for a in ex.plant.system.arms])
+        speed = np.abs(traj.dq).max(axis=0)
+        print(f"{name}: max position error {1e3 * err[:, :3].max():.2f} mm, orientation "
+              f"{np.degrees(err[:, 3:].max()):.2f}°, joint speed {speed.max():.3f} rad/s (largest fraction of its limit {np.max(speed / limits):.3f}), "
+              f"{wall:.1f} s wall for {ex.scenario.duration:g} s")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=1.0)
     parser.add_argument("--repeat", type=int, default=200)
+    parser.add_argument("--track", action="store_true", help="also run every Panda-pair case over its task")
     args = parser.parse_args()
     print(machine())
+    if args.track:
+        track()
     six = per_step("ur5e-full-game", args.duration, "compiled")
     seven = per_step("panda-full-game", args.duration, None)
     print(f"ur5e-full-game, compiled spatial loop: {six:.3f} ms CPU per control step")
