@@ -35,7 +35,8 @@ __all__ = ["COMPILE_SECONDS", "compile_seconds", "compile_notice", "compile_besi
 #: ``benchmarks/bench_startup.py --cold``.
 COMPILE_SECONDS = (("coopmanip.kernels", 60), ("coopmanip.model.chain_kernels", 110),
                    ("coopmanip.model.rigid_body", 110), ("coopmanip.model.chain_step", 110),
-                   ("coopmanip.controllers.spatial_kernels", 110), ("coopmanip.controllers.spatial_loop", 110))
+                   ("coopmanip.controllers.spatial_kernels", 110), ("coopmanip.controllers.spatial_loop", 110),
+                   ("coopmanip.model.redundant_step", 40))  # redundant arms' plant: 39 s cold (a Panda pair run)
 
 
 def compile_seconds(module: str) -> int | None:
