@@ -454,3 +454,59 @@ def test_the_friction_stiffness_includes_the_self_motion(pair_with_friction, sce
     assert np.max(np.abs(rates.imag)) <= 1e-6 * lam
     assert lam == pytest.approx(rates.real.max(), rel=1e-6)
     assert Z.shape[1] == 2  # one self-motion per arm
+
+
+MIXED = """\
+name = "mixed"
+description = "A six-joint UR5e and a seven-joint Panda carry a box"
+
+[system]
+underactuated = false
+
+[[system.arms]]
+urdf = "ur5e"
+base = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+
+[[system.arms]]
+urdf = "panda"
+base = [1.1, 0.0, 0.0, 0.0, 0.0, 180.0]
+
+[system.object]
+mass = 1.0
+size = [0.2, 0.2, 0.15]
+grasps = [[-0.1, 0.0, 0.0, 0.0, 90.0, 0.0], [0.05, 0.0, 0.075, 180.0, 0.0, 135.0]]
+
+[task]
+waypoints = [[0.55, 0.00, 0.35, 0.0, 0.0, 0.0], [0.57, 0.03, 0.38, 2.0, -2.0, 4.0]]
+times = [0.0, 2.0]
+timing = "through"
+duration = 2.0
+
+[controller]
+kind = "game"
+gamma = 4.0
+error_poles = [10.0, 50.0]
+"""
+
+
+def test_arms_of_different_joint_counts(tmp_path):
+    """A UR5e (six joints, from the side) and a Panda (seven, from above) hold one box: the effort disturbance and
+    the compiled plant take arms of different joint counts (13 joints); the compiled period equals the numpy one
+    (1e-11) at a state with self-motion, and a short run holds the box within 5 mm."""
+    from coopmanip.plant import PlantState
+    from coopmanip.simulation import simulate
+
+    path = tmp_path / "mixed.toml"
+    path.write_text(MIXED, encoding="utf-8")
+    ex = build_experiment(load_scenario(path, ["simulation.duration=0.3"]))
+    plant, system = ex.plant, ex.plant.system
+    assert [a.n for a in system.arms] == [6, 7] and system.redundant and plant._redundant is not None
+    x0 = np.asarray(ex.controller.task.reference(0.0)[0], float)
+    x, dx, q, dq = random_state(system, x0, 2)
+    state, tau = PlantState(0.0, x, dx, q, dq), np.random.default_rng(3).normal(size=13)
+    got, want = plant._step_redundant(state, tau, 1e-3), plant._step_redundant_reference(state, tau, 1e-3)
+    for name in ("x_o", "dx_o", "q", "dq"):
+        a, b = getattr(got, name), getattr(want, name)
+        np.testing.assert_allclose(a, b, atol=1e-11 * (1 + np.abs(b).max()), err_msg=name)
+    traj = simulate(plant, ex.controller, 0.3)
+    assert np.abs(traj.x_o - traj.x_o_des)[:, :3].max() < 5e-3

@@ -498,15 +498,15 @@ _EFFORT_FREQUENCY = (4 * math.pi, 5 * math.pi, 6 * math.pi)
 _EFFORT_WIDTH = 8.0
 
 
-def effort_disturbance(efforts, *, arms: int, center: float, scale: float = 1.0) -> WindowedSineDisturbance:
-    """Windowed sines scaled to the robot (the form of paper §6's τ_d, module constants):
+def effort_disturbance(efforts, *, joints, center: float, scale: float = 1.0) -> WindowedSineDisturbance:
+    """Windowed sines scaled to the robot (the form of paper §6's τ_d, module constants), ``joints`` the joint count
+    of each arm (the arms may differ):
 
     ``τ_d,j = scale · EFFORT_FRACTION · effort_j · p_j · exp(−(t − center)²/8) sin(ω_j t)``.
     """
     efforts = np.asarray(efforts, dtype=float)
-    per_arm = efforts.size // arms
-    p = np.concatenate([np.resize(_EFFORT_PATTERN[k % 2], per_arm) for k in range(arms)])
-    w = np.tile(np.resize(_EFFORT_FREQUENCY, per_arm), arms)
+    p = np.concatenate([np.resize(_EFFORT_PATTERN[k % 2], n) for k, n in enumerate(joints)])
+    w = np.concatenate([np.resize(_EFFORT_FREQUENCY, n) for n in joints])
     return WindowedSineDisturbance(tuple(scale * EFFORT_FRACTION * efforts * p), tuple(w), center=center,
                                    width=_EFFORT_WIDTH)
 
@@ -527,7 +527,8 @@ def build_disturbance(scenario: Scenario, system: CooperativeSystem):
                     f"{arm.joints[j]!r} of system.arms[{i}] has none; add it to the URDF or use kind = 'none'"
                 )
             efforts.append(e)
-        return effort_disturbance(np.concatenate(efforts), arms=system.m, center=scenario.task.duration / 2,
+        return effort_disturbance(np.concatenate(efforts), joints=[a.n for a in system.arms],
+                                  center=scenario.task.duration / 2,
                                   scale=d.scale)
     if system.m != 2 or system.n_q != 6:
         raise ScenarioError(
