@@ -510,3 +510,22 @@ def test_arms_of_different_joint_counts(tmp_path):
         np.testing.assert_allclose(a, b, atol=1e-11 * (1 + np.abs(b).max()), err_msg=name)
     traj = simulate(plant, ex.controller, 0.3)
     assert np.abs(traj.x_o - traj.x_o_des)[:, :3].max() < 5e-3
+
+
+def test_an_actuator_fault_on_a_redundant_arm_switches_to_the_passive_law(tmp_path):
+    """``panda-full-game`` with arm 1's joint 1 failing at 0.05 s (detected 20 ms later): the delivered torque there
+    is exactly zero from the fault, the recovery law (that joint passive, eq. 11 generalised) commands zero there
+    from the switch, the run finishes and ``summary.json`` records both instants."""
+    from coopmanip.io.results import load_run
+
+    out = tmp_path / "run"
+    code, _, err = cli(["run", SCENARIO, "--out", out, "--no-figures", "-q", "--set", "simulation.duration=0.15",
+                        "--set", "faults=[{time=0.05, arm=1, joint=1}]"])
+    assert code == 0, err
+    saved = load_run(out)
+    fault, a = saved.summary["fault"], saved.arrays
+    assert fault["fault_instant"] == pytest.approx(0.05) and fault["switch_instant"] == pytest.approx(0.07)
+    k_f, k_s = round(0.05 / 1e-3), round(0.07 / 1e-3)
+    assert np.all(a["tau_applied"][k_f:, 0] == 0.0) and np.any(a["tau_applied"][:k_f, 0] != 0.0)
+    assert np.all(a["tau"][k_s:, 0] == 0.0)
+    assert np.abs(a["x_o"] - a["x_o_des"])[:, :3].max() < 5e-3
