@@ -151,7 +151,7 @@ def redundant_rate(model, work, z, tau, out) -> bool:
     alpha = np.empty(3)
     for a in range(3):
         alpha[a] = Ed[a, 0] * v[3] + Ed[a, 1] * v[4] + Ed[a, 2] * v[5]
-    Jo, jdx = np.empty((6, 6)), np.empty(6)
+    Jos, jdx = np.empty((m, 6, 6)), np.empty(6)
     Lams = np.empty((m, 6, 6))
     us = np.empty((m, 6))
     ddx = out[6 + n_q: 12 + n_q]
@@ -180,6 +180,7 @@ def redundant_rate(model, work, z, tau, out) -> bool:
             e6[b] = 0.0
             for a in range(6):
                 Lams[i, a, b] = c6[a]
+        Jo = Jos[i]
         _grasp_jacobian(R, E, w, alpha, r_body[i], Jo, jdx)
         u = us[i]
         for a in range(6):
@@ -218,7 +219,7 @@ def redundant_rate(model, work, z, tau, out) -> bool:
     for i in range(m):
         s0, s1 = model.start[i], model.start[i + 1]
         n = s1 - s0
-        _grasp_jacobian(R, E, w, alpha, r_body[i], Jo, jdx)
+        Jo = Jos[i]  # the grasp Jacobian of the first pass
         hv = np.empty(6)
         for a in range(6):
             s = us[i, a]
