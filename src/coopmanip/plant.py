@@ -351,6 +351,13 @@ def _self_motion_basis(system: CooperativeSystem, terms) -> np.ndarray:
     return Z
 
 
+def _full_state(state, out) -> np.ndarray:
+    """``out = [x_o, q, ẋ_o, q̇]``: the redundant plant's state vector (:mod:`coopmanip.model.redundant_step`)."""
+    n, n_q = state.x_o.shape[0], state.q.shape[0]
+    out[:n], out[n: n + n_q], out[n + n_q: 2 * n + n_q], out[2 * n + n_q:] = state.x_o, state.q, state.dx_o, state.dq
+    return out
+
+
 def _compiled_redundant(system: CooperativeSystem):
     """``(model, work)`` of the compiled redundant plant (:mod:`coopmanip.model.redundant_step`) for a spatial
     system with a redundant arm, every arm from URDF; ``None`` otherwise (the numpy path serves it)."""
@@ -550,8 +557,7 @@ class Plant:
 
         model, work = self._redundant
         n, n_q = self.system.n, self.system.n_q
-        z, out = work.z, np.empty(2 * (n + n_q))
-        z[:n], z[n: n + n_q], z[n + n_q: 2 * n + n_q], z[2 * n + n_q:] = state.x_o, state.q, state.dx_o, state.dq
+        z, out = _full_state(state, work.z), np.empty(2 * (n + n_q))
         if not redundant_rate(model, work, z, np.asarray(tau, dtype=float), out):
             return None
         return Accelerations(out[n + n_q: 2 * n + n_q].copy(), out[2 * n + n_q:].copy(), work.h.copy(),
@@ -691,8 +697,7 @@ class Plant:
         n, n_q = self.system.n, self.system.n_q
         substeps = self._substeps(state, dt)
         h = dt / substeps
-        y = work.y
-        y[:n], y[n: n + n_q], y[n + n_q: 2 * n + n_q], y[2 * n + n_q:] = state.x_o, state.q, state.dx_o, state.dq
+        y = _full_state(state, work.y)
         status = redundant_period(model, work, self._stage_torques(state.t, self._delivered(tau), h, substeps), h)
         if status != REDUNDANT_OK:
             return self._step_redundant_reference(state, tau, dt)
