@@ -248,11 +248,10 @@ def position_torques(system: CooperativeSystem, terms: ChainTerms, ddx_c, postur
         h_oM = _tile(resultant / system.m, system.m)  # A (AᵀA)⁻¹ W⁻ᵀτ_v1, AᵀA = m I
     elif terms.N is not None:  # redundant arms: eq. (11) with the self-motion acceleration as unknowns too
         lhs = redundant_passive_matrix(system, terms)
-        M_N = terms.M[n:, n:] @ terms.N
         rhs = np.concatenate([resultant, tau_q[passive]])
         sol = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
         h_oM, delta = sol[: lhs.shape[1] - system.n_q], sol[lhs.shape[1] - system.n_q:]
-        tau_q = tau_q + M_N @ delta
+        tau_q = tau_q + _null_inertia(terms) @ delta
     else:
         A = system_constant(system, "resultant_matrix", resultant_matrix)
         lhs = np.vstack([A.T, JT_Joq_invT[passive]])
@@ -273,9 +272,20 @@ def redundant_passive_matrix(system: CooperativeSystem, terms: ChainTerms) -> np
     n = system.n
     A = system_constant(system, "resultant_matrix", resultant_matrix)
     JT_Joq_invT = -squeeze_matrix(terms).T
-    M_N = terms.M[n:, n:] @ terms.N
     top = np.hstack([A.T, np.zeros((n, system.n_q))])
-    return np.vstack([top, np.hstack([JT_Joq_invT[passive], -M_N[passive]])])
+    return np.vstack([top, np.hstack([JT_Joq_invT[passive], -_null_inertia(terms)[passive]])])
+
+
+def _null_inertia(terms: ChainTerms) -> np.ndarray:
+    """``M N`` (n_q × n_q, the arms' block of M times the null-space projectors): the torque of a self-motion
+    acceleration. Kept with ``terms`` once formed, as :func:`squeeze_matrix` is."""
+    M_N = terms.__dict__.get("_null_inertia")
+    if M_N is None:
+        n = np.shape(terms.x_o)[0]
+        M_N = terms.M[n:, n:] @ terms.N
+        M_N.setflags(write=False)
+        object.__setattr__(terms, "_null_inertia", M_N)
+    return M_N
 
 
 #: The smallest singular value of :func:`redundant_passive_matrix` (relative to its largest) below which a
