@@ -41,12 +41,9 @@ def per_step(name: str, duration: float, engine: str | None) -> float:
 
 def plant_period(repeat: int) -> tuple[float, float]:
     """Median ms of one control period of the Panda pair's plant, compiled and numpy."""
-    from coopmanip.plant import PlantState
-
     ex = build_experiment(load_scenario("panda-full-game"))
     plant, x0 = ex.plant, ex.controller.task.reference(0.0)[0]
     state = plant.initial_state(x0)
-    state = PlantState(0.0, state.x_o, state.dx_o, state.q, state.dq)
     tau = np.zeros(plant.system.n_q)
     out = []
     for step in (plant._step_redundant, plant._step_redundant_reference):
